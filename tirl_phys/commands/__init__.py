@@ -1,0 +1,1 @@
+"""Subcommands of ``tirl-phys``; every public module here is picked up by :mod:`tirl_phys.cli`."""
