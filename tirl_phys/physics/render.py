@@ -1,0 +1,236 @@
+"""Offscreen video of a physics run: the whole layout, goal markers, robot trails and a step/time caption.
+
+The renderer replays a recorded :class:`~tirl_phys.physics.trace.PhysicsTrace` (its ``qpos``
+rows) in a MuJoCo model, so a video never re-simulates anything and always shows exactly what
+was audited.  Rendering is headless (EGL or OSMesa, chosen by :mod:`tirl_phys.physics.gl`
+before mujoco is imported); a machine without either gets one clean error naming the Debian
+packages to install.
+
+Speed: MuJoCo's default visual quality (4x multisampling, 4096 shadow map) renders 640x480 at
+6-10 fps on Mesa llvmpipe; with ``offsamples=0`` and a 1024 shadow map it is 3-4x faster, so
+the renderer applies those settings to the model for the duration of a render (and restores
+them afterwards).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import gl
+
+gl.configure()  # MUJOCO_GL must be set before mujoco is imported
+
+import mujoco  # noqa: E402
+
+from ..viz.palette import robot_colors  # noqa: E402
+
+DEFAULT_FPS = 30  # playback rate when the trace is recorded finer than this
+TRAIL_Z = 0.004  # metres above the floor: above the drawn grid lines, below the robots
+MAX_TRAIL_SEGMENTS = 4000  # geoms added per frame in all (keeps big scenes inside the geom buffer)
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    """What :func:`render_video` wrote: frames in the file, playback fps, video seconds, rendering speed (frames/s)."""
+
+    frames: int
+    fps: float
+    seconds: float
+    render_fps: float
+    path: str = ""
+
+
+def frame_indices(times: np.ndarray, fps: float, speed: float = 1.0) -> np.ndarray:
+    """Trace rows shown by each video frame: the last sample at or before t0 + j * speed / fps.
+
+    times float[K] (non-decreasing) -> int[F], F = floor((t_end - t0) * fps / speed) + 1.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    if times.ndim != 1 or len(times) == 0:
+        raise ValueError("trace has no samples to render")
+    span = float(times[-1] - times[0])
+    n = int(np.floor(span * fps / speed + 1e-9)) + 1
+    t = times[0] + np.arange(n) * (speed / fps)  # [F]
+    # small epsilon so a sample exactly on a frame time is taken despite float rounding
+    return np.clip(np.searchsorted(times, t + 1e-9, side="right") - 1, 0, len(times) - 1)
+
+
+def default_fps(record_dt: float | None) -> float:
+    """Real-time playback of a trace recorded every ``record_dt`` s: its own rate, capped at DEFAULT_FPS."""
+    if not record_dt or record_dt <= 0:
+        return float(DEFAULT_FPS)
+    return float(min(DEFAULT_FPS, round(1.0 / record_dt)))
+
+
+def overview_camera(shape: tuple[int, int], cell_size: float, aspect: float, fovy_deg: float) -> mujoco.MjvCamera:
+    """A free camera that frames the whole H x W map (world x right, y up) with a slight tilt.
+
+    Distance: the map's larger extent (width over the aspect ratio, or height) must fit the
+    vertical field of view, with a margin for the tilt and for robots on the border cells.
+    """
+    H, W = shape
+    width_m, height_m = W * cell_size, H * cell_size
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.fixedcamid, cam.trackbodyid = -1, -1
+    # look slightly "north" of the centre so the tilted view keeps the far edge in frame
+    cam.lookat[:] = (width_m / 2, height_m / 2 + 0.02 * height_m, 0.0)
+    cam.azimuth = 90.0  # camera behind -y looking toward +y: world x is image right
+    cam.elevation = -72.0
+    half = 0.5 * max(height_m, width_m / aspect)
+    cam.distance = 1.18 * half / np.tan(np.deg2rad(fovy_deg) / 2) + 0.3 * cell_size
+    return cam
+
+
+class _Trails:
+    """Per-robot trail knots: trace rows where the robot has moved another ``spacing`` metres."""
+
+    def __init__(self, xy: np.ndarray, spacing: float, max_segments: int):
+        # xy float[K, N, 2]
+        K, N, _ = xy.shape
+        self.xy = xy
+        self.knots: list[np.ndarray] = []
+        for i in range(N):
+            step = np.linalg.norm(np.diff(xy[:, i], axis=0), axis=-1)  # [K-1]
+            dist = np.concatenate([[0.0], np.cumsum(step)])  # [K]
+            # a new knot each time the travelled distance passes a multiple of spacing
+            bucket = np.floor(dist / spacing).astype(np.int64)
+            knots = np.flatnonzero(np.diff(bucket, prepend=-1) > 0)
+            per_robot = max(2, max_segments // max(N, 1))
+            if len(knots) > per_robot:  # thin uniformly so the whole path stays visible
+                knots = knots[np.linspace(0, len(knots) - 1, per_robot).astype(np.int64)]
+            self.knots.append(knots)
+
+    def add_to(self, scene: mujoco.MjvScene, k: int, colors: np.ndarray, radius: float) -> None:
+        """Append capsule segments from each robot's knots up to row k (and its pose at k) to scene."""
+        for i, knots in enumerate(self.knots):
+            upto = knots[: np.searchsorted(knots, k, side="right")]
+            pts = self.xy[np.append(upto, k), i]  # [M, 2]
+            if len(pts) < 2:
+                continue
+            rgba = np.array([*colors[i, :3], 0.85], dtype=np.float32)
+            for a, b in zip(pts[:-1], pts[1:]):
+                if scene.ngeom >= scene.maxgeom:
+                    return
+                if a[0] == b[0] and a[1] == b[1]:
+                    continue
+                g = scene.geoms[scene.ngeom]
+                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba)
+                mujoco.mjv_connector(
+                    g,
+                    mujoco.mjtGeom.mjGEOM_CAPSULE,
+                    radius,
+                    np.array([a[0], a[1], TRAIL_Z]),
+                    np.array([b[0], b[1], TRAIL_Z]),
+                )
+                g.category = mujoco.mjtCatBit.mjCAT_DECOR
+                scene.ngeom += 1
+
+
+def _caption(frame: np.ndarray, text: str, font) -> np.ndarray:
+    """Draw text in a dark box at the top-left of an RGB uint8[H, W, 3] frame."""
+    from PIL import Image, ImageDraw
+
+    img = Image.fromarray(frame)
+    draw = ImageDraw.Draw(img)
+    box = draw.textbbox((8, 6), text, font=font)
+    draw.rectangle((box[0] - 4, box[1] - 3, box[2] + 4, box[3] + 3), fill=(20, 20, 20))
+    draw.text((8, 6), text, fill=(255, 255, 255), font=font)
+    return np.asarray(img)
+
+
+def _font(height: int):
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=max(10, height // 26))
+    except (TypeError, OSError):  # Pillow without FreeType: bitmap font
+        return ImageFont.load_default()
+
+
+def _tmp_beside(path: Path) -> Path:
+    # same directory (os.replace stays atomic) and the same suffix (ffmpeg picks the container by it)
+    return path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+
+
+def render_video(
+    model: mujoco.MjModel,
+    trace,
+    path,
+    width: int = 640,
+    height: int = 480,
+    fps: float | None = None,
+    *,
+    speed: float = 1.0,
+    trails: bool = True,
+    progress: bool = True,
+) -> VideoInfo:
+    """Render ``trace`` (a PhysicsTrace recorded in ``model``) to an H.264 MP4 at ``path``, atomically.
+
+    fps: playback frame rate (default: the trace's record rate, at most 30); speed: sim seconds
+    per video second.  Each frame shows the trace row at or before its time: robots from
+    ``trace.qpos``, trails from ``trace.pose``, caption "step s  t = x.xx s".
+    """
+    import imageio.v2 as imageio
+    from tqdm import tqdm
+
+    gl.require()
+    path = Path(path)
+    qpos = np.asarray(trace.qpos, dtype=np.float64)  # [K, nq]
+    pose = np.asarray(trace.pose, dtype=np.float64)  # [K, N, 3]
+    times = np.asarray(trace.time, dtype=np.float64)  # [K]
+    steps = np.asarray(trace.step, dtype=np.int64)  # [K]
+    if qpos.ndim != 2 or qpos.shape[1] != model.nq:
+        raise ValueError(f"trace qpos has shape {qpos.shape}, the model has nq={model.nq}")
+    if width <= 0 or height <= 0 or speed <= 0:
+        raise ValueError("width, height and speed must be positive")
+    fps = float(fps) if fps else default_fps(getattr(trace, "record_dt", None))
+    rows = frame_indices(times, fps, speed)  # [F]
+    scenario = trace.scenario
+    colors = robot_colors(pose.shape[1])
+
+    vis = model.vis
+    saved = (vis.quality.offsamples, vis.quality.shadowsize, vis.global_.offwidth, vis.global_.offheight)
+    vis.quality.offsamples = 0
+    vis.quality.shadowsize = min(int(vis.quality.shadowsize), 1024)
+    vis.global_.offwidth = max(int(vis.global_.offwidth), width)
+    vis.global_.offheight = max(int(vis.global_.offheight), height)
+    data = mujoco.MjData(model)
+    cam = overview_camera(scenario.shape, scenario.cell_size, width / height, float(vis.global_.fovy))
+    trail = _Trails(pose[..., :2], spacing=scenario.cell_size / 10, max_segments=MAX_TRAIL_SEGMENTS)
+    font = _font(height)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_beside(path)
+    renderer = None
+    try:
+        renderer = mujoco.Renderer(model, height, width, max_geom=model.ngeom + MAX_TRAIL_SEGMENTS + 100)
+        # quality=7 with libx264: small files, no visible blocking on flat-coloured scenes
+        writer = imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=8)
+        t0 = time.perf_counter()
+        try:
+            for k in tqdm(rows, desc=f"render {path.name}", unit="frame", disable=not progress, leave=False):
+                data.qpos[:] = qpos[k]
+                mujoco.mj_kinematics(model, data)
+                mujoco.mj_comPos(model, data)
+                mujoco.mj_camlight(model, data)
+                renderer.update_scene(data, camera=cam)
+                if trails:
+                    trail.add_to(renderer.scene, int(k), colors, radius=0.02 * scenario.cell_size)
+                frame = renderer.render()  # uint8[height, width, 3]
+                writer.append_data(_caption(frame, f"step {steps[k]}   t = {times[k]:6.2f} s", font))
+        finally:
+            writer.close()
+        elapsed = time.perf_counter() - t0
+        os.replace(tmp, path)
+    finally:
+        if renderer is not None:
+            renderer.close()
+        tmp.unlink(missing_ok=True)
+        vis.quality.offsamples, vis.quality.shadowsize, vis.global_.offwidth, vis.global_.offheight = saved
+    n = len(rows)
+    return VideoInfo(frames=n, fps=fps, seconds=n / fps, render_fps=n / max(elapsed, 1e-9), path=str(path))

@@ -1,0 +1,239 @@
+"""Offline rerun recordings (.rrd) of physics runs: the ONLY module of the project that imports rerun.
+
+A recording holds, in the world frame of :mod:`tirl_phys.physics.frames` (x right, y up, z up,
+logged as RIGHT_HAND_Z_UP):
+
+==============================  ===========================================================
+entity                          content
+==============================  ===========================================================
+``world/map/grid``              cell boundary lines (static)
+``world/map/obstacles``         one box per obstacle cell (static)
+``world/goals``                 one flat square per robot goal, in its colour (static)
+``world/robots/<name>``         Transform3D over time (pose x, y, yaw); child ``body`` box
+``world/reference/<name>``      the whole reference trajectory (static line) and its current
+                                point ``world/reference/<name>/now`` over time
+``world/plan/<name>``           the executed cell path as a line through cell centres (static)
+``world/plan/cells``            every robot's cell at each decision step
+``world/contacts``              one point per contact event, labelled with its bodies and depth
+``metrics/track_error/<name>``  tracking error (m) as Scalars
+``metrics/clearance``           minimum clearance between robot bodies (m) as Scalars
+``metrics/settle_time``         settle time of each decision step (s) as Scalars
+==============================  ===========================================================
+
+Timelines: ``sim_time`` (duration, seconds of simulated time) and ``step`` (decision step,
+sequence).  Time series go in bulk through ``send_columns``.  Nothing spawns a viewer or opens a
+socket: the stream's only sink is the file, written under a temporary name and renamed.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from ..physics.frames import cell_to_world
+from .palette import robot_colors
+
+OBSTACLE_HEIGHT_FRACTION = 0.5  # obstacle box height as a fraction of the cell size (display only)
+
+
+def _rgba8(colors: np.ndarray) -> np.ndarray:
+    return np.clip(np.round(np.asarray(colors) * 255), 0, 255).astype(np.uint8)
+
+
+def _yaw_quaternions(yaw: np.ndarray) -> np.ndarray:
+    """yaw float[...] -> quaternions float[..., 4] in rerun's xyzw order, rotation about +z."""
+    half = 0.5 * np.asarray(yaw, dtype=np.float64)
+    zeros = np.zeros_like(half)
+    return np.stack([zeros, zeros, np.sin(half), np.cos(half)], axis=-1)
+
+
+def _grid_lines(shape: tuple[int, int], cell: float) -> list[np.ndarray]:
+    H, W = shape
+    lines = [np.array([[c * cell, 0, 0.001], [c * cell, H * cell, 0.001]]) for c in range(W + 1)]
+    lines += [np.array([[0, r * cell, 0.001], [W * cell, r * cell, 0.001]]) for r in range(H + 1)]
+    return lines
+
+
+def _indexes(times: np.ndarray, steps: np.ndarray) -> list[rr.TimeColumn]:
+    return [
+        rr.TimeColumn("sim_time", duration=np.asarray(times, dtype=np.float64)),
+        rr.TimeColumn("step", sequence=steps),
+    ]
+
+
+def _blueprint(names: list[str]) -> rrb.Blueprint:
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(name="layout", origin="world"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(name="tracking error (m)", origin="metrics/track_error"),
+                rrb.TimeSeriesView(name="clearance (m)", origin="metrics/clearance"),
+                rrb.TimeSeriesView(name="settle time (s)", origin="metrics/settle_time"),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def _log_static_map(rec: rr.RecordingStream, scenario, colors: np.ndarray) -> None:
+    shape, cell = scenario.shape, float(scenario.cell_size)
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log(
+        "world/map/grid", rr.LineStrips3D(_grid_lines(shape, cell), radii=0.004, colors=[150, 150, 150]), static=True
+    )
+    obst = np.argwhere(scenario.obstacles)  # [M, 2] cells
+    if len(obst):
+        h = OBSTACLE_HEIGHT_FRACTION * cell
+        xy = cell_to_world(obst, shape, cell)
+        centers = np.concatenate([xy, np.full((len(xy), 1), h / 2)], axis=1)
+        rec.log(
+            "world/map/obstacles",
+            rr.Boxes3D(
+                centers=centers, half_sizes=[cell / 2, cell / 2, h / 2], colors=[90, 90, 100], fill_mode="solid"
+            ),
+            static=True,
+        )
+    goals = cell_to_world(scenario.goals, shape, cell)
+    rec.log(
+        "world/goals",
+        rr.Boxes3D(
+            centers=np.concatenate([goals, np.full((len(goals), 1), 0.002)], axis=1),
+            half_sizes=[0.35 * cell, 0.35 * cell, 0.002],
+            colors=_rgba8(colors * [1, 1, 1, 0.5]),
+            labels=[f"goal {i}" for i in range(len(goals))],
+            fill_mode="solid",
+        ),
+        static=True,
+    )
+
+
+def record(
+    trace,
+    path,
+    application_id: str = "tirl_phys",
+    *,
+    footprint: tuple[float, float, float] | None = None,
+    recording_id: str | None = None,
+) -> Path:
+    """Write ``trace`` (a PhysicsTrace) as an offline rerun recording at ``path`` (atomically); returns the path.
+
+    footprint: robot body (length, width, height) in metres for the drawn box; default: a box
+    proportional to the cell.  recording_id: fixed id (e.g. for reproducible files); default random.
+    """
+    path = Path(path)
+    sc = trace.scenario
+    cell = float(sc.cell_size)
+    times = np.asarray(trace.time, dtype=np.float64)  # [K]
+    steps = np.asarray(trace.step, dtype=np.int64)  # [K]
+    pose = np.asarray(trace.pose, dtype=np.float64)  # [K, N, 3]
+    ref = np.asarray(trace.ref_pose, dtype=np.float64)  # [K, N, 3]
+    err = np.asarray(trace.track_error, dtype=np.float64)  # [K, N]
+    clearance = np.asarray(trace.clearance, dtype=np.float64)  # [K]
+    K, N, _ = pose.shape
+    names = list(getattr(trace, "robot_names", None) or [f"robot{i}" for i in range(N)])
+    colors = robot_colors(N)
+    length, width, height = footprint or (0.5 * cell, 0.4 * cell, 0.2 * cell)
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.rrd")
+    rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
+    try:
+        rec.save(tmp)
+        rec.send_blueprint(_blueprint(names))
+        _log_static_map(rec, sc, colors)
+        idx = _indexes(times, steps)
+
+        for i, name in enumerate(names):
+            color = _rgba8(colors[i])
+            base = f"world/robots/{name}"
+            rec.log(
+                f"{base}/body",
+                rr.Boxes3D(
+                    centers=[0, 0, height / 2],
+                    half_sizes=[length / 2, width / 2, height / 2],
+                    colors=color,
+                    labels=name,
+                ),
+                static=True,
+            )
+            # heading marker: an arrow along the body's +x
+            rec.log(f"{base}/heading", rr.Arrows3D(origins=[0, 0, height], vectors=[0.6 * length, 0, 0]), static=True)
+            translation = np.concatenate([pose[:, i, :2], np.zeros((K, 1))], axis=1)  # [K, 3]
+            rec.send_columns(
+                base,
+                indexes=idx,
+                columns=rr.Transform3D.columns(translation=translation, quaternion=_yaw_quaternions(pose[:, i, 2])),
+            )
+            ref_xyz = np.concatenate([ref[:, i, :2], np.full((K, 1), 0.003)], axis=1)  # [K, 3]
+            rec.log(f"world/reference/{name}", rr.LineStrips3D([ref_xyz], radii=0.006, colors=color), static=True)
+            rec.send_columns(
+                f"world/reference/{name}/now",
+                indexes=idx,
+                columns=rr.Points3D.columns(positions=ref_xyz, radii=np.full(K, 0.02)),
+            )
+            rec.send_columns(f"metrics/track_error/{name}", indexes=idx, columns=rr.Scalars.columns(scalars=err[:, i]))
+            rec.log(f"metrics/track_error/{name}", rr.SeriesLines(colors=color, names=name), static=True)
+        rec.send_columns("metrics/clearance", indexes=idx, columns=rr.Scalars.columns(scalars=clearance))
+
+        _log_plan(rec, trace, names, colors, times)
+        _log_contacts(rec, trace.contacts)
+    finally:
+        rec.flush()
+        rec.disconnect()
+    os.replace(tmp, path)
+    return path
+
+
+def _log_plan(rec: rr.RecordingStream, trace, names: list[str], colors: np.ndarray, times: np.ndarray) -> None:
+    """The discrete plan: each robot's cell path (static) and all cells per decision step."""
+    sc = trace.scenario
+    cells = np.asarray(trace.plan.positions, dtype=np.int64)  # [T+1, N, 2]
+    T1, N, _ = cells.shape
+    xy = cell_to_world(cells, sc.shape, sc.cell_size)  # [T+1, N, 2]
+    xyz = np.concatenate([xy, np.full((T1, N, 1), 0.01)], axis=-1)  # [T+1, N, 3]
+    for i, name in enumerate(names):
+        rec.log(
+            f"world/plan/{name}",
+            rr.LineStrips3D([xyz[:, i]], radii=0.012, colors=_rgba8(colors[i] * [1, 1, 1, 0.6])),
+            static=True,
+        )
+    # decision step t starts at step_start[t]; the final cells hold from the end of the run
+    start = np.asarray(getattr(trace, "step_start", []), dtype=np.float64)
+    t_cells = np.concatenate([start[: T1 - 1], [times[-1] if len(times) else 0.0]])
+    if len(t_cells) != T1:  # a trace without step starts: place the cells on the step timeline only
+        t_cells = None
+    idx = [rr.TimeColumn("step", sequence=np.arange(T1))]
+    if t_cells is not None:
+        idx.append(rr.TimeColumn("sim_time", duration=t_cells))
+    cols = rr.Boxes3D.columns(
+        centers=xyz.reshape(-1, 3),
+        half_sizes=np.tile([0.45 * sc.cell_size, 0.45 * sc.cell_size, 0.002], (T1 * N, 1)),
+        colors=np.tile(_rgba8(colors * [1, 1, 1, 0.35]), (T1, 1)),
+    ).partition(lengths=np.full(T1, N))
+    rec.send_columns("world/plan/cells", indexes=idx, columns=cols)
+    settle = np.asarray(getattr(trace, "settle_time", []), dtype=np.float64)
+    if len(settle):
+        sidx = [rr.TimeColumn("step", sequence=np.arange(len(settle)))]
+        if t_cells is not None:
+            sidx.append(rr.TimeColumn("sim_time", duration=start[: len(settle)]))
+        rec.send_columns("metrics/settle_time", indexes=sidx, columns=rr.Scalars.columns(scalars=settle))
+
+
+def _log_contacts(rec: rr.RecordingStream, contacts) -> None:
+    """Contact events as points at their time (red: robot-robot, orange: robot-obstacle)."""
+    contacts = list(contacts or ())
+    if not contacts:
+        return
+    t = np.array([c.time for c in contacts], dtype=np.float64)
+    s = np.array([c.step for c in contacts], dtype=np.int64)
+    pos = np.array([np.asarray(c.position, dtype=np.float64)[:3] for c in contacts])
+    kinds = [str(c.kind) for c in contacts]
+    colors = np.array([[230, 30, 30, 255] if "obstacle" not in k else [250, 150, 20, 255] for k in kinds], np.uint8)
+    labels = [f"{k}: {c.body_a} / {c.body_b}, depth {1000 * float(c.depth):.1f} mm" for k, c in zip(kinds, contacts)]
+    cols = rr.Points3D.columns(positions=pos, colors=colors, labels=labels, radii=np.full(len(pos), 0.03))
+    rec.send_columns("world/contacts", indexes=_indexes(t, s), columns=cols)
