@@ -14,10 +14,9 @@ Border padding (outside the map):
   the physical border of a warehouse is a wall;
 - ``"free"``: DHC's behaviour, 0 in every channel (the border looks like free space).
 
-Speed: the static part of every agent's view (its 4 heuristic bits + the
-obstacle bit) is packed into one uint8 per padded cell once per episode, so a
-step gathers 81 bytes per agent for the static layers and 81 for the agents
-layer, then unpacks bits.  No per-agent Python loop.
+Speed: the static part of every agent's view (obstacles and its 4 heuristic
+channels) is laid out once per episode so that a step copies whole window rows;
+no per-agent Python loop (see :class:`BatchObserver`).
 """
 
 from __future__ import annotations
@@ -33,9 +32,7 @@ FOV = 9
 RADIUS = FOV // 2
 CHANNELS = 6
 BORDERS = ("wall", "free")
-_OBSTACLE_BIT = 4
-# window offsets (dr, dc) for dr, dc in 0..8 -> flat offsets are computed per padded width
-_DR, _DC = np.meshgrid(np.arange(FOV), np.arange(FOV), indexing="ij")
+_STATIC = 5  # static channels per cell: obstacle + 4 heuristic
 
 
 def heuristic_bits(obstacles: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -60,6 +57,12 @@ class BatchObserver:
 
     ``reset(obstacles [B,H,W], goals [B,N,2])`` packs the static layers;
     ``__call__(positions [B,N,2])`` returns bool[B, N, 6, 9, 9].
+
+    Layout (why it is fast): the static layers are stored cell-major,
+    ``uint8[B, N, Hp, Wp, 5]`` (obstacle + 4 heuristic channels), so one window
+    row of one agent (9 cells x 5 channels) is 45 contiguous bytes.  A strided
+    view turns "the 45 bytes starting at cell k" into row k of a 2-D array, and a
+    step gathers 9 such rows per agent instead of 405 single bytes.
     """
 
     def __init__(self, border: str = "wall") -> None:
@@ -68,21 +71,34 @@ class BatchObserver:
         self.border = border
         self._static: np.ndarray | None = None
 
-    def reset(self, obstacles: np.ndarray, goals: np.ndarray, bits: list[np.ndarray] | None = None) -> None:
+    def reset(self, obstacles: np.ndarray, goals: np.ndarray) -> None:
         obstacles = np.asarray(obstacles, dtype=bool)
         goals = np.asarray(goals, dtype=np.int64)
         B, H, W = obstacles.shape
         N = goals.shape[1]
         Hp, Wp = H + 2 * RADIUS, W + 2 * RADIUS
-        outside = np.uint8(1 << _OBSTACLE_BIT) if self.border == "wall" else np.uint8(0)
-        static = np.full((B, N, Hp, Wp), outside, dtype=np.uint8)
+        static = np.zeros((B, N, Hp, Wp, _STATIC), dtype=np.uint8)
+        if self.border == "wall":
+            static[..., 0] = 1  # outside the map is an obstacle; the interior is overwritten below
         for b in range(B):
-            hb = heuristic_bits(obstacles[b], goals[b]) if bits is None else bits[b]
-            static[b, :, RADIUS:-RADIUS, RADIUS:-RADIUS] = hb | (obstacles[b].astype(np.uint8) << _OBSTACLE_BIT)
-        self._static = static.reshape(-1)
+            hb = heuristic_bits(obstacles[b], goals[b])  # uint8[N, H, W]
+            inner = static[b, :, RADIUS:-RADIUS, RADIUS:-RADIUS]  # [N, H, W, 5]
+            inner[..., 0] = obstacles[b]
+            for d in range(4):
+                inner[..., 1 + d] = (hb >> d) & 1
+        flat = static.reshape(-1)
+        cells = B * N * Hp * Wp
+        # rows[k] = the 9 cells x 5 channels starting at cell k (a view, no copy)
+        self._rows = np.lib.stride_tricks.as_strided(
+            flat, shape=(cells - FOV + 1, FOV * _STATIC), strides=(_STATIC, 1), writeable=False
+        )
+        self._static = static
         self._shape = (B, N, H, W, Hp, Wp)
-        self._win = (_DR * Wp + _DC).reshape(-1)  # [81]
+        self._row_off = np.arange(FOV, dtype=np.int64) * Wp  # [9]
         self._agent_layer = np.zeros(B * Hp * Wp, dtype=np.uint8)
+        self._agent_rows = np.lib.stride_tricks.as_strided(
+            self._agent_layer, shape=(B * Hp * Wp - FOV + 1, FOV), strides=(1, 1), writeable=False
+        )
 
     def __call__(self, positions: np.ndarray) -> np.ndarray:
         if self._static is None:
@@ -92,24 +108,21 @@ class BatchObserver:
         r, c = positions[..., 0], positions[..., 1]  # [B, N]
         # window top-left in padded coordinates is (r, c) because of the RADIUS offset
         corner = r * Wp + c  # [B, N]
-        base_static = (np.arange(B * N, dtype=np.int64) * (Hp * Wp)).reshape(B, N)
-        idx_s = (base_static + corner)[..., None] + self._win  # [B, N, 81]
-        s = self._static[idx_s]  # uint8[B, N, 81]
+        agent_base = (np.arange(B * N, dtype=np.int64) * (Hp * Wp)).reshape(B, N)
+        s = self._rows[(agent_base + corner)[..., None] + self._row_off]  # uint8[B, N, 9, 9*5]
 
         layer = self._agent_layer
-        centre = (np.arange(B, dtype=np.int64) * (Hp * Wp))[:, None] + (r + RADIUS) * Wp + (c + RADIUS)  # [B, N]
+        map_base = (np.arange(B, dtype=np.int64) * (Hp * Wp))[:, None]  # [B, 1]
+        centre = map_base + (r + RADIUS) * Wp + (c + RADIUS)  # [B, N]
         layer[centre] = 1
-        idx_a = (np.arange(B, dtype=np.int64) * (Hp * Wp))[:, None, None] + corner[..., None] + self._win  # [B,N,81]
-        a = layer[idx_a]  # uint8[B, N, 81]
+        a = self._agent_rows[(map_base + corner)[..., None] + self._row_off]  # uint8[B, N, 9, 9]
         layer[centre] = 0  # leave the buffer clean for the next call
 
-        out = np.empty((B, N, CHANNELS, FOV * FOV), dtype=np.uint8)
+        out = np.empty((B, N, CHANNELS, FOV, FOV), dtype=np.uint8)
         out[:, :, 0] = a
-        out[:, :, 0, (FOV * FOV) // 2] = 0  # the agent itself is not an "other agent"
-        out[:, :, 1] = (s >> _OBSTACLE_BIT) & 1
-        for d in range(4):
-            out[:, :, 2 + d] = (s >> d) & 1
-        return out.view(bool).reshape(B, N, CHANNELS, FOV, FOV)
+        out[:, :, 0, RADIUS, RADIUS] = 0  # the agent itself is not an "other agent"
+        out[:, :, 1:] = s.reshape(B, N, FOV, FOV, _STATIC).transpose(0, 1, 4, 2, 3)
+        return out.view(bool)
 
 
 def observe(obstacles: np.ndarray, positions: np.ndarray, goals: np.ndarray, border: str = "wall") -> np.ndarray:

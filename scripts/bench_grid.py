@@ -1,0 +1,69 @@
+"""Grid backend throughput: agent-steps per second, observations included, one core.
+
+    python scripts/bench_grid.py [--json] [--steps 200]
+
+Each row steps B DHC benchmark cases of one setting together with random joint
+actions (drawn up front) and builds every agent's observation after every step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from tirl_phys.benchmarks import load_dhc  # noqa: E402
+from tirl_phys.grid import BatchGridEnv  # noqa: E402
+
+
+def bench(size: int, agents: int, batch: int, steps: int, seed: int = 0) -> dict:
+    cases = load_dhc(size, agents)[:batch]
+    t0 = time.perf_counter()
+    env = BatchGridEnv(cases, max_steps=10**9)
+    reset_s = time.perf_counter() - t0
+    actions = np.random.default_rng(seed).integers(0, 5, (steps, batch, agents))
+    env.step(actions[0])  # warm-up
+    t0 = time.perf_counter()
+    for k in range(steps):
+        env.step(actions[k])
+    dt = time.perf_counter() - t0
+    return {
+        "map_size": size,
+        "agents": agents,
+        "batch": batch,
+        "steps": steps,
+        "agent_steps_per_s": batch * agents * steps / dt,
+        "env_steps_per_s": batch * steps / dt,
+        "reset_s": reset_s,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    ap.add_argument("--steps", type=int, default=200)
+    args = ap.parse_args()
+    rows = [
+        bench(size, agents, batch, args.steps)
+        for size in (40, 80)
+        for agents in (4, 16, 64)
+        for batch in (1, 64)
+    ]
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return
+    print(f"{'map':>6} {'agents':>6} {'batch':>5} {'agent-steps/s':>14} {'env-steps/s':>12} {'reset s':>8}")
+    for r in rows:
+        print(
+            f"{r['map_size']:>4}^2 {r['agents']:>6} {r['batch']:>5} {r['agent_steps_per_s']:>14,.0f} "
+            f"{r['env_steps_per_s']:>12,.0f} {r['reset_s']:>8.3f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
