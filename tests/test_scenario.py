@@ -16,7 +16,13 @@ def write(tmp_path, name, obj):
     return p
 
 
-GOOD = {"name": "t", "cell_size": 0.5, "grid": ["....", ".#..", "...."], "starts": [[0, 0], [2, 3]], "goals": [[2, 0], [0, 3]]}
+GOOD = {
+    "name": "t",
+    "cell_size": 0.5,
+    "grid": ["....", ".#..", "...."],
+    "starts": [[0, 0], [2, 3]],
+    "goals": [[2, 0], [0, 3]],
+}
 
 
 def test_json_roundtrip(tmp_path):
@@ -85,7 +91,7 @@ def test_wrong_types_in_constructor():
 
 def test_scenario_is_frozen():
     sc = Scenario(np.zeros((3, 3), bool), [[0, 0]], [[2, 2]])
-    with pytest.raises(Exception):
+    with pytest.raises(AttributeError):
         sc.name = "x"
     with pytest.raises(ValueError):
         sc.starts[0, 0] = 1

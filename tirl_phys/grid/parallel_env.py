@@ -29,7 +29,7 @@ class GridParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._env: BatchGridEnv | None = None
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019  (PettingZoo's documented idiom; one space per agent)
+    @functools.cache  # noqa: B019  (PettingZoo's documented idiom; one space per agent)
     def observation_space(self, agent):
         side = max(self.scenario.shape)
         return spaces.Dict(
@@ -40,7 +40,7 @@ class GridParallelEnv(ParallelEnv):
             }
         )
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
+    @functools.cache  # noqa: B019
     def action_space(self, agent):
         return spaces.Discrete(NUM_ACTIONS)
 
