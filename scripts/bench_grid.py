@@ -48,12 +48,7 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
     ap.add_argument("--steps", type=int, default=200)
     args = ap.parse_args()
-    rows = [
-        bench(size, agents, batch, args.steps)
-        for size in (40, 80)
-        for agents in (4, 16, 64)
-        for batch in (1, 64)
-    ]
+    rows = [bench(size, agents, batch, args.steps) for size in (40, 80) for agents in (4, 16, 64) for batch in (1, 64)]
     if args.json:
         print(json.dumps(rows, indent=1))
         return
