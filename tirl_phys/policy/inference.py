@@ -1,0 +1,124 @@
+"""A learned policy ready to drive robots: numpy observations in, actions out.
+
+``Policy`` satisfies :class:`~tirl_phys.policy.base.PolicyLike`.  It takes the grid
+backend's :class:`~tirl_phys.observation.Observation` directly (flat ``[B, ...]``, or any
+leading axes, which are kept), runs the network under ``torch.inference_mode`` and picks
+actions with its :class:`ActionSelection`.
+
+Speed (see scripts/bench_policy.py): the bool field is converted to float once, straight
+into a reused input buffer (no per-call allocation of the big input); the network's last
+block computes only the [action] token; attention uses the fused
+``scaled_dot_product_attention``.  The caller chooses torch's thread count
+(``torch.set_num_threads``); the policy never changes global state.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..observation import CHANNELS, FOV, Observation
+from ..rules import NUM_ACTIONS
+from .checkpoint import ObservationSpec, read_checkpoint
+from .networks import QNetwork
+from .selection import ActionSelection, select_actions
+
+
+def check_observation(obs: Observation) -> tuple[tuple[int, ...], np.ndarray, np.ndarray, np.ndarray]:
+    """Leading shape + flat field [B,6,9,9], prev_action [B,5], position [B,2]; ValueError if malformed."""
+    field = np.asarray(obs.field)
+    if field.ndim < 4 or field.shape[-3:] != (CHANNELS, FOV, FOV):
+        raise ValueError(f"observation field must be [..., {CHANNELS}, {FOV}, {FOV}], got {list(field.shape)}")
+    lead = field.shape[:-3]
+    prev = np.asarray(obs.prev_action)
+    pos = np.asarray(obs.position)
+    if prev.shape != lead + (NUM_ACTIONS,) or pos.shape != lead + (2,):
+        raise ValueError(
+            f"observation parts disagree: field {list(field.shape)}, prev_action {list(prev.shape)}, "
+            f"position {list(pos.shape)}"
+        )
+    B = int(np.prod(lead))
+    return lead, field.reshape(B, CHANNELS, FOV, FOV), prev.reshape(B, NUM_ACTIONS), pos.reshape(B, 2)
+
+
+class Policy:
+    """A network + observation spec + action selection.  ``border`` tells callers how to pad observations."""
+
+    def __init__(
+        self,
+        net: QNetwork,
+        spec: ObservationSpec | None = None,
+        selection: ActionSelection | None = None,
+        metadata: dict[str, Any] | None = None,
+    ) -> None:
+        self.net = net
+        self.spec = spec or ObservationSpec()
+        self.selection = selection or ActionSelection()
+        self.metadata = dict(metadata or {})
+        self._rng = np.random.default_rng(self.selection.seed)
+        self._field_buf = torch.empty(0, CHANNELS, FOV, FOV)  # grows to the largest batch seen
+
+    @classmethod
+    def from_network(
+        cls, net: QNetwork, spec: ObservationSpec | None = None, selection: ActionSelection | None = None
+    ) -> Policy:
+        """Wrap a live network (shared, not copied): the trainer evaluates while it trains."""
+        return cls(net, spec, selection)
+
+    @property
+    def border(self) -> str:
+        return self.spec.border
+
+    @property
+    def name(self) -> str:
+        return self.net.name
+
+    def with_selection(self, selection: ActionSelection) -> Policy:
+        """The same network (shared) with another action selection."""
+        return Policy(self.net, self.spec, selection, self.metadata)
+
+    def _field(self, field: np.ndarray) -> torch.Tensor:
+        B = field.shape[0]
+        if self._field_buf.shape[0] < B:
+            self._field_buf = torch.empty(B, CHANNELS, FOV, FOV)
+        buf = self._field_buf[:B]
+        src = torch.from_numpy(np.ascontiguousarray(field))
+        buf.copy_(src)  # bool/uint8 -> float32 in one pass, into reused memory
+        return buf
+
+    def q_values(self, obs: Observation) -> np.ndarray:
+        """float32[..., 5] Q-values for every robot in ``obs`` (leading axes kept)."""
+        lead, field, prev, pos = check_observation(obs)
+        with torch.inference_mode():
+            f = self._field(field)
+            p = torch.from_numpy(np.ascontiguousarray(prev)).to(torch.float32)
+            x = torch.from_numpy(np.ascontiguousarray(pos)).to(torch.float32)
+            was_training = self.net.training
+            if was_training:
+                self.net.eval()
+            try:
+                q = self.net(f, p, x)  # [B, 5]
+            finally:
+                if was_training:
+                    self.net.train()
+            return q.numpy().reshape(lead + (NUM_ACTIONS,))
+
+    def act(self, obs: Observation, rng: np.random.Generator | None = None) -> np.ndarray:
+        """int64[...] actions (the rules' numbering); softmax draws from ``rng`` (or the policy's seeded one)."""
+        return select_actions(self.q_values(obs), self.selection, self._rng if rng is None else rng)
+
+    def __repr__(self) -> str:
+        return f"Policy({self.net.name}, border={self.border!r}, selection={self.selection})"
+
+
+def load(path: str | os.PathLike, selection: ActionSelection | None = None) -> Policy:
+    """Load a checkpoint as a :class:`Policy`; ``selection`` overrides the stored action selection.
+
+    Any problem with the file is one :class:`~tirl_phys.errors.InputError` naming it.
+    """
+    ck = read_checkpoint(path)
+    meta = ck.header() | {"path": os.fspath(ck.path), "extra": ck.extra}
+    return Policy(ck.network(), ck.spec, selection or ck.selection, meta)
