@@ -134,8 +134,11 @@ def record(
     ref = np.asarray(trace.ref_pose, dtype=np.float64)  # [K, N, 3]
     err = np.asarray(trace.track_error, dtype=np.float64)  # [K, N]
     clearance = np.asarray(trace.clearance, dtype=np.float64)  # [K]
+    clearance = np.where(np.isfinite(clearance), clearance, np.nan)  # inf (one robot) would flatten the plot
     K, N, _ = pose.shape
-    names = list(getattr(trace, "robot_names", None) or [f"robot{i}" for i in range(N)])
+    # entity paths split at "/": a prefixed name such as "agv0/" must stay one path component
+    names = [str(n).strip("/").replace("/", "_") for n in (getattr(trace, "robot_names", None) or ())]
+    names = names if len(names) == N else [f"robot{i}" for i in range(N)]
     colors = robot_colors(N)
     length, width, height = footprint or (0.5 * cell, 0.4 * cell, 0.2 * cell)
 
