@@ -1,0 +1,408 @@
+"""ODrM*: recursive M* with operator decomposition, inflated by eps (Wagner & Choset; Ferner et al.).
+
+The search runs over joint configurations (no time axis).  Costs: every move and every
+wait costs 1, except a wait ON the agent's goal, which is free (every time, also after
+leaving and returning).  A vertex's collision set (disjoint groups of global robot ids
+that were seen to collide downstream) decides how it is expanded:
+
+* empty: one successor, every robot follows its individually optimal policy;
+* disjoint groups, none holding all of this planner's robots: still one successor, each
+  group steps along the cached optimal path of a sub-planner for exactly its robots
+  (recursive M*, sub-planners keyed by robot ids and shared across the whole call);
+* one group with all of this planner's robots: operator decomposition, one robot at a
+  time (5 options) through intermediate vertices; conflicts on an intermediate vertex are
+  checked only against robots already assigned.
+
+Collisions found while expanding a vertex are merged into its collision set and
+back-propagated to all its predecessors; a vertex whose set grows is reopened.  The
+heuristic is eps * sum of individual distances, except on the vertices of a traced
+(cached) path, which get their exact, uninflated cost-to-go: later searches of the same
+sub-planner run straight into a cached path instead of re-exploring around it (the
+detail that makes a Python port usable at 64 robots, see README "Experts").
+
+Conflicts are vertex (two robots on one cell) and swap (two robots exchanging cells);
+following into a cell vacated in the same step and rotations are allowed, exactly as
+:mod:`tirl_phys.rules` resolves a joint move without bounces.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from heapq import heappop, heappush
+
+from ..scenario import Scenario
+from .lattice import Lattice
+from .result import NoSolution, SearchTimeout, SolveResult, plan_from_cells
+
+INF = float("inf")
+NAME = "odrmstar"
+
+
+def merge_colsets(add: tuple, into: tuple) -> tuple:
+    """Union of two collision sets (tuples of disjoint frozensets of robot ids).
+
+    Overlapping groups are fused.  Returns ``into`` itself (the same object) when ``add``
+    brings nothing new: callers test growth by identity.
+    """
+    if not add:
+        return into
+    if not into:
+        return add
+    for e in add:
+        for f in into:
+            if e <= f:
+                break
+        else:
+            break  # e is not covered: the set grows
+    else:
+        return into
+    groups = list(into)
+    for e in add:
+        fused = e
+        keep = []
+        for f in groups:
+            if f & fused:
+                fused = fused | f
+            else:
+                keep.append(f)
+        keep.append(fused)
+        groups = keep
+    return tuple(groups)
+
+
+def _covered(cs: tuple, by: tuple) -> bool:
+    """Every group of ``cs`` lies inside some group of ``by``."""
+    for e in cs:
+        for f in by:
+            if e <= f:
+                break
+        else:
+            return False
+    return True
+
+
+class _Vertex:
+    """One joint configuration (standard) or partially assigned step (intermediate) of one planner."""
+
+    __slots__ = (
+        "key",  # standard: tuple of flat cells; intermediate: (base cells, assigned next cells)
+        "inter",  # True for an operator-decomposition intermediate vertex
+        "hs",  # uninflated heuristic: sum of individual distances
+        "h",  # heuristic used in f: eps * hs, or the exact cost-to-go once on a traced path
+        "cost",  # g of the current search
+        "colset",  # collision set: tuple of disjoint frozensets of global robot ids (persists)
+        "gen_set",  # the collision set that generated this vertex in the current search
+        "back_ptr",
+        "preds",  # predecessors in the current search (targets of back-propagation)
+        "forward",  # next standard vertex on a traced path to the goal (itself at the goal)
+        "open",
+        "closed",
+        "search",  # id of the search that last reset the per-search fields
+    )
+
+    def __init__(self, key, inter: bool, hs: int, h: float) -> None:
+        self.key = key
+        self.inter = inter
+        self.hs = hs
+        self.h = h
+        self.cost = INF
+        self.colset = ()
+        self.gen_set = ()
+        self.back_ptr = None
+        self.preds = None
+        self.forward = None
+        self.open = False
+        self.closed = False
+        self.search = 0
+
+
+class _Context:
+    """State shared by the top-level planner and all its sub-planners during one call."""
+
+    def __init__(self, lattice: Lattice, eps: float, deadline: float, max_vertices: int) -> None:
+        self.lattice = lattice
+        self.eps = float(eps)
+        self.deadline = deadline
+        self.max_vertices = max_vertices
+        self.vertices = 0
+        self.expanded = 0
+        self.planners: dict[frozenset, _Planner] = {}
+
+    def planner(self, ids: frozenset) -> _Planner:
+        p = self.planners.get(ids)
+        if p is None:
+            p = self.planners[ids] = _Planner(self, tuple(sorted(ids)))
+        return p
+
+
+class _Planner:
+    """M* over the joint configurations of one robot subset (global ids ``ids``)."""
+
+    def __init__(self, ctx: _Context, ids: tuple[int, ...]) -> None:
+        lat = ctx.lattice
+        self.ctx = ctx
+        self.ids = ids
+        self.n = len(ids)
+        self.full = frozenset(ids)
+        self.goal = tuple(lat.goals[i] for i in ids)
+        self.dist = [lat.dist[i] for i in ids]
+        self.policy = [lat.policy[i] for i in ids]
+        self.eps = ctx.eps
+        self.graph: dict = {}
+        self.search = 0
+        self._locals: dict[frozenset, tuple[int, ...]] = {}
+        self._tick = itertools.count()
+        pos = {g: k for k, g in enumerate(ids)}
+        self._pos = pos
+
+    # ------------------------------------------------------------------ public
+    def path(self, start: tuple[int, ...]) -> list[tuple[int, ...]]:
+        """Joint states from ``start`` to the goal (both included)."""
+        self._find(start)
+        v = self.graph[start]
+        out = [v.key]
+        while v.forward is not v:
+            v = v.forward
+            out.append(v.key)
+        return out
+
+    def step(self, start: tuple[int, ...]) -> tuple[int, ...]:
+        """The next joint state from ``start`` on this planner's (cached) path to the goal."""
+        v = self.graph.get(start)
+        if v is None or v.forward is None:
+            self._find(start)
+            v = self.graph[start]
+        return v.forward.key
+
+    # ------------------------------------------------------------------ search
+    def _new(self, key, inter: bool, hs: int) -> _Vertex:
+        ctx = self.ctx
+        ctx.vertices += 1
+        if ctx.vertices > ctx.max_vertices:
+            raise SearchTimeout(f"vertex budget of {ctx.max_vertices} exhausted")
+        v = _Vertex(key, inter, hs, self.eps * hs)
+        self.graph[key] = v
+        return v
+
+    def _reset(self, v: _Vertex, sid: int) -> None:
+        v.search = sid
+        v.cost = INF
+        v.gen_set = ()
+        v.back_ptr = None
+        v.preds = None
+        v.open = False
+        v.closed = False
+
+    def _find(self, start: tuple[int, ...]) -> None:
+        """A* from ``start`` until a vertex with a known way to the goal is popped; then trace it."""
+        ctx = self.ctx
+        self.search += 1
+        sid = self.search
+        v = self.graph.get(start)
+        if v is None:
+            v = self._new(start, False, sum(d[c] for d, c in zip(self.dist, start)))
+        self._reset(v, sid)
+        v.cost = 0
+        v.open = True
+        heap = [(v.h, v.h, next(self._tick), v)]
+        goal = self.goal
+        full = (self.full,)
+        while heap:
+            v = heappop(heap)[3]
+            if v.closed:
+                continue
+            v.open = False
+            if v.forward is None and not v.inter and v.key == goal:
+                v.forward = v
+                v.h = 0.0
+            if v.forward is not None:
+                self._trace(v)
+                return
+            ctx.expanded += 1
+            if not ctx.expanded & 31 and time.perf_counter() > ctx.deadline:
+                raise SearchTimeout("time limit reached")
+            if v.inter:
+                self._expand_od(v, heap, sid)
+                continue
+            cs = v.colset
+            gs = v.gen_set
+            # A vertex generated by sub-planner steps keeps following them while its own
+            # collision set is covered by theirs: the cached joint path already avoids the
+            # collision, and falling back to individual policies would only re-find it.
+            if gs and gs != full and _covered(cs, gs):
+                cs = gs
+            if len(cs) == 1 and len(cs[0]) == self.n:
+                self._expand_od(v, heap, sid)
+            else:
+                self._expand_step(v, cs, heap, sid)
+        raise NoSolution(f"robots {list(self.ids)} cannot all reach their goals")
+
+    def _trace(self, end: _Vertex) -> None:
+        """Set forward pointers and exact (uninflated) cost-to-go back from ``end`` to the search start."""
+        nxt = end.forward if end.inter else end
+        v = end
+        while v.back_ptr is not None:
+            p = v.back_ptr
+            p.h = v.h + (v.cost - p.cost)
+            p.forward = nxt
+            if not p.inter:
+                nxt = p
+            v = p
+
+    def _push(self, heap, v: _Vertex) -> None:
+        heappush(heap, (v.cost + v.h, v.h, next(self._tick), v))
+
+    def _expand_step(self, v: _Vertex, cs: tuple, heap, sid: int) -> None:
+        """The single M* successor: policies for free robots, sub-planner steps for each collision group."""
+        v.closed = True
+        key = v.key
+        nxt = [p[c] for p, c in zip(self.policy, key)]
+        if cs:
+            ctx = self.ctx
+            for e in cs:
+                loc = self._locals.get(e)
+                if loc is None:
+                    loc = self._locals[e] = tuple(sorted(self._pos[g] for g in e))
+                sub = ctx.planner(e).step(tuple([key[k] for k in loc]))
+                for k, c in zip(loc, sub):
+                    nxt[k] = c
+        nxt = tuple(nxt)
+        found = self._collisions(key, nxt)
+        if found:
+            self._back_prop(v, found, heap)
+            return
+        u = self.graph.get(nxt)
+        if u is None:
+            u = self._new(nxt, False, sum(d[c] for d, c in zip(self.dist, nxt)))
+        if u.search != sid:
+            self._reset(u, sid)
+        if u.preds is None:
+            u.preds = {v}
+        else:
+            u.preds.add(v)
+        if not u.closed:
+            # free waits on the goal: only robots that stay on their goal cost nothing
+            c = v.cost + self.n
+            for a, b, g in zip(key, nxt, self.goal):
+                if a == g and b == g:
+                    c -= 1
+            if c < u.cost:
+                u.cost = c
+                u.back_ptr = v
+                u.gen_set = cs
+                u.open = True
+                self._push(heap, u)
+        if u.colset:
+            self._back_prop(v, u.colset, heap)
+
+    def _expand_od(self, v: _Vertex, heap, sid: int) -> None:
+        """Operator decomposition: assign the next robot's move (wait or a free 4-neighbour)."""
+        v.closed = True
+        if v.inter:
+            base, moved = v.key
+        else:
+            base, moved = v.key, ()
+        k = len(moved)
+        cur = base[k]
+        last = k + 1 == self.n
+        dk = self.dist[k]
+        hs0 = v.hs - dk[cur]
+        wait_cost = 0 if cur == self.goal[k] else 1
+        full = (self.full,)
+        graph = self.graph
+        for p in self.ctx.lattice.neighbours(cur):
+            for j in range(k):
+                mj = moved[j]
+                if mj == p or (mj == cur and base[j] == p):  # vertex or swap conflict
+                    break
+            else:
+                nm = moved + (p,)
+                ukey = nm if last else (base, nm)
+                u = graph.get(ukey)
+                if u is None:
+                    u = self._new(ukey, not last, hs0 + dk[p])
+                if u.search != sid:
+                    self._reset(u, sid)
+                if u.closed:
+                    continue
+                c = v.cost + (wait_cost if p == cur else 1)
+                if c < u.cost:
+                    u.cost = c
+                    u.back_ptr = v
+                    u.gen_set = full
+                    u.open = True
+                    self._push(heap, u)
+        # Collisions met here need no back-propagation: the root of this decomposition
+        # already couples all of the planner's robots.
+
+    def _collisions(self, old: tuple, new: tuple) -> tuple:
+        """Collision set of the joint move old -> new (vertex and swap conflicts), () when free."""
+        n = self.n
+        if len(set(new)) == n:
+            moves = {(a, b) for a, b in zip(old, new) if a != b}
+            for a, b in moves:
+                if (b, a) in moves:
+                    break
+            else:
+                return ()
+        ids = self.ids
+        found: tuple = ()
+        where: dict[int, int] = {}
+        for k, c in enumerate(new):
+            j = where.get(c)
+            if j is None:
+                where[c] = k
+            else:
+                found = merge_colsets((frozenset((ids[j], ids[k])),), found)
+        at = {c: k for k, c in enumerate(old)}
+        for k in range(n):
+            a, b = old[k], new[k]
+            if a != b:
+                j = at.get(b)
+                if j is not None and j > k and new[j] == a:
+                    found = merge_colsets((frozenset((ids[j], ids[k])),), found)
+        return found
+
+    def _back_prop(self, v: _Vertex, cs: tuple, heap) -> None:
+        """Merge ``cs`` into v's collision set and, where it grows, reopen and pass it on to predecessors."""
+        todo = [(v, cs)]
+        while todo:
+            x, c = todo.pop()
+            new = merge_colsets(c, x.colset)
+            if new is x.colset:
+                continue
+            x.colset = new
+            x.closed = False
+            if not x.open:
+                x.open = True
+                self._push(heap, x)
+            if x.preds:
+                todo.extend((p, new) for p in x.preds)
+
+
+def solve_odrmstar(
+    scenario: Scenario,
+    epsilon: float = 10.0,
+    time_limit: float = 10.0,
+    max_vertices: int = 3_000_000,
+) -> SolveResult:
+    """Plan with ODrM*; never raises for a hard instance: timeouts and failures come back as a status."""
+    t0 = time.perf_counter()
+    lat = Lattice.build(scenario)
+    ctx = _Context(lat, epsilon, t0 + time_limit, max_vertices)
+    top = ctx.planner(frozenset(range(scenario.num_agents)))
+    info = {"epsilon": float(epsilon), "time_limit": float(time_limit)}
+    try:
+        cells = top.path(lat.starts)
+    except SearchTimeout as exc:
+        el = time.perf_counter() - t0
+        return SolveResult(None, "timeout", f"{exc} after {el:.2f} s", el, ctx.expanded, NAME)
+    except NoSolution as exc:
+        el = time.perf_counter() - t0
+        return SolveResult(None, "no_solution", str(exc), el, ctx.expanded, NAME)
+    el = time.perf_counter() - t0
+    cost = float(top.graph[lat.goals].cost) if len(cells) > 1 else 0.0
+    info.update(cost=cost, expanded=ctx.expanded, elapsed=el, subplanners=len(ctx.planners) - 1)
+    plan = plan_from_cells(cells, lat.width, NAME, info)
+    return SolveResult(plan, "solved", "solved", el, ctx.expanded, NAME, cost)
