@@ -67,23 +67,36 @@ def default_fps(record_dt: float | None) -> float:
     return float(min(DEFAULT_FPS, round(1.0 / record_dt)))
 
 
-def overview_camera(shape: tuple[int, int], cell_size: float, aspect: float, fovy_deg: float) -> mujoco.MjvCamera:
-    """A free camera that frames the whole H x W map (world x right, y up) with a slight tilt.
+def overview_camera(
+    shape: tuple[int, int], cell_size: float, aspect: float, fovy_deg: float, elevation: float = -72.0
+) -> mujoco.MjvCamera:
+    """A free camera, tilted by ``elevation`` degrees, that frames the whole H x W map (world x right, y up).
 
-    Distance: the map's larger extent (width over the aspect ratio, or height) must fit the
-    vertical field of view, with a margin for the tilt and for robots on the border cells.
+    The framed box is the map plus one cell all round (the scene's border wall) up to 0.6 cell
+    high (obstacles, robots).  For a corner p, lookat L, view direction f and image up u, p is
+    inside the vertical field of view iff |(p - L).u| <= tan(fovy/2) * ((p - L).f + distance);
+    the distance is the smallest that satisfies this (and the horizontal twin) for all corners,
+    with a 5% margin.
     """
     H, W = shape
-    width_m, height_m = W * cell_size, H * cell_size
+    c = cell_size
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.fixedcamid, cam.trackbodyid = -1, -1
-    # look slightly "north" of the centre so the tilted view keeps the far edge in frame
-    cam.lookat[:] = (width_m / 2, height_m / 2 + 0.02 * height_m, 0.0)
+    cam.lookat[:] = (W * c / 2, H * c / 2, 0.0)
     cam.azimuth = 90.0  # camera behind -y looking toward +y: world x is image right
-    cam.elevation = -72.0
-    half = 0.5 * max(height_m, width_m / aspect)
-    cam.distance = 1.18 * half / np.tan(np.deg2rad(fovy_deg) / 2) + 0.3 * cell_size
+    cam.elevation = float(elevation)
+    az, el = np.deg2rad(cam.azimuth), np.deg2rad(cam.elevation)
+    fwd = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    xs, ys, zs = (-c, (W + 1) * c), (-c, (H + 1) * c), (0.0, 0.6 * c)
+    corners = np.array([[x, y, z] for x in xs for y in ys for z in zs]) - np.asarray(cam.lookat)  # [8, 3]
+    tan_v = 0.95 * np.tan(np.deg2rad(fovy_deg) / 2)
+    need_v = np.abs(corners @ up) / tan_v - corners @ fwd
+    need_h = np.abs(corners @ right) / (tan_v * aspect) - corners @ fwd
+    cam.distance = float(max(need_v.max(), need_h.max()))
     return cam
 
 
@@ -168,13 +181,16 @@ def render_video(
     *,
     speed: float = 1.0,
     trails: bool = True,
+    shadows: bool = False,
     progress: bool = True,
 ) -> VideoInfo:
     """Render ``trace`` (a PhysicsTrace recorded in ``model``) to an H.264 MP4 at ``path``, atomically.
 
     fps: playback frame rate (default: the trace's record rate, at most 30); speed: sim seconds
-    per video second.  Each frame shows the trace row at or before its time: robots from
-    ``trace.qpos``, trails from ``trace.pose``, caption "step s  t = x.xx s".
+    per video second; shadows: off by default (they halve the frame rate on llvmpipe and a
+    directional light's shadow map shows acne on small layouts).  Each frame shows the trace row
+    at or before its time: robots from ``trace.qpos``, trails from ``trace.pose``, the caption
+    "step s  t = x.xx s".
     """
     import imageio.v2 as imageio
     from tqdm import tqdm
@@ -209,6 +225,10 @@ def render_video(
     renderer = None
     try:
         renderer = mujoco.Renderer(model, height, width, max_geom=model.ngeom + MAX_TRAIL_SEGMENTS + 100)
+        flags = renderer.scene.flags  # persist across update_scene calls
+        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(shadows)
+        flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0  # the floor is matte: the pass costs time and shows nothing
+        flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0  # the camera looks down at the floor: no sky in view
         # quality=7 with libx264: small files, no visible blocking on flat-coloured scenes
         writer = imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=8)
         t0 = time.perf_counter()
@@ -220,7 +240,7 @@ def render_video(
                 mujoco.mj_camlight(model, data)
                 renderer.update_scene(data, camera=cam)
                 if trails:
-                    trail.add_to(renderer.scene, int(k), colors, radius=0.02 * scenario.cell_size)
+                    trail.add_to(renderer.scene, int(k), colors, radius=0.03 * scenario.cell_size)
                 frame = renderer.render()  # uint8[height, width, 3]
                 writer.append_data(_caption(frame, f"step {steps[k]}   t = {times[k]:6.2f} s", font))
         finally:
