@@ -1,0 +1,109 @@
+"""``tirl-phys eval``: benchmark a policy, planner or baseline on a suite (success rate, average steps).
+
+Writes DIR/cases.jsonl (per-case results, appended as they finish; ``--resume`` continues an
+interrupted run), DIR/report.json, DIR/report.md (beside the paper's Table III for the DHC
+suite) and DIR/success.png, DIR/steps.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from ..errors import InputError
+
+NAME = "eval"
+HELP = "benchmark a solver (policy:PATH, odrmstar[:eps], cbs, greedy, random) on a suite: success rate, average steps"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--solver", required=True, help="policy:PATH | odrmstar[:EPS] | cbs | greedy | random")
+    p.add_argument(
+        "--suite",
+        nargs="+",
+        default=["dhc"],
+        metavar="SUITE",
+        help="dhc | movingai DIR | random:SIZE:AGENTS:DENSITY:SEED (default dhc)",
+    )
+    p.add_argument("--sizes", default=None, help="map sides to keep, e.g. 40,80 (default: all of the suite)")
+    p.add_argument("--agents", default=None, help="team sizes to keep, e.g. 4,8,16,32,64 (default: all)")
+    p.add_argument("--cases", type=int, default=None, help="the first N cases of each setting (default: all)")
+    p.add_argument("--max-steps", default="auto", help="step limit: auto (256 up to 40x40, 386 beyond) or K")
+    p.add_argument("--workers", type=int, default=1, help="processes (settings / planner cases spread over them)")
+    p.add_argument("--seeds", type=int, default=1, help="stochastic solvers: evaluate K seeds, report mean and std")
+    p.add_argument("--seed", type=int, default=0, help="first seed (seeds are SEED .. SEED+K-1)")
+    p.add_argument(
+        "--selection",
+        choices=("greedy", "softmax"),
+        default=None,
+        help="policy:PATH: override the checkpoint's action selection",
+    )
+    p.add_argument("--temperature", type=float, default=None, help="policy:PATH: override the softmax temperature")
+    p.add_argument(
+        "--no-greedy-run",
+        action="store_true",
+        help="for a stochastic policy, skip the extra evaluation with argmax actions",
+    )
+    p.add_argument("--time-limit", type=float, default=10.0, help="planners: seconds per case (default 10)")
+    p.add_argument("--chunk", type=int, default=None, help="policies: cases per batch (default: a whole setting)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="ADDRESS",
+        help="spread the work over a Ray cluster (optional extra 'ray'); without ADDRESS ray.init() "
+        "finds or starts one",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--out", required=True, help="output folder")
+
+
+def _max_steps(text: str) -> int | None:
+    if text == "auto":
+        return None
+    try:
+        k = int(text)
+    except ValueError:
+        raise InputError(f"--max-steps must be auto or a positive integer, got {text!r}") from None
+    if k <= 0:
+        raise InputError(f"--max-steps must be positive, got {k}")
+    return k
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..evaluate import EvalOptions, evaluate, load_suite, parse_solver
+    from ..evaluate.report import fmt
+    from ..evaluate.suites import parse_ints, suite_spec_text
+
+    solver = parse_solver(args.solver, args.selection, args.temperature)
+    opts = EvalOptions(
+        max_steps=_max_steps(args.max_steps),
+        seeds=args.seeds,
+        seed=args.seed,
+        time_limit=args.time_limit,
+        greedy_too=not args.no_greedy_run,
+        workers=args.workers,
+        chunk=args.chunk,
+        ray_address=args.ray,
+        progress=not args.quiet,
+    )
+    suite = load_suite(args.suite, parse_ints(args.sizes, "--sizes"), parse_ints(args.agents, "--agents"), args.cases)
+    _one_thread()
+    report = evaluate(solver, suite, args.out, opts, suite_text=suite_spec_text(args.suite), resume=args.resume)
+    print(f"{report['solver']} on {report['suite']}:")
+    for r in report["results"]:
+        print(
+            f"  {r['map_size']} / {r['agents']:>3} agents: success {fmt(r, 'success_rate', 3)}, "
+            f"steps {fmt(r, 'avg_steps_success', 1)} (solved) {fmt(r, 'avg_steps_all', 1)} (all), "
+            f"{r['wall_s']:.1f} s"
+        )
+    print(f"report: {args.out}/report.md")
+    return 0
+
+
+def _one_thread() -> None:
+    import os
+
+    # BLAS threads of this process (workers=1 computes here); torch's own count is set where a policy runs
+    os.environ.setdefault("OMP_NUM_THREADS", "1")

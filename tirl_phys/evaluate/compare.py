@@ -1,0 +1,86 @@
+"""Several evaluation reports side by side: one markdown table and the two plots, one line per solver."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from ..errors import InputError
+from ..scenario import write_text_atomic
+from .paper import paper_solvers, paper_steps, table3
+from .plots import write_plots
+from .report import fmt, load_report
+
+
+def _key(r: dict) -> tuple:
+    ms = r["map_size"]
+    return ((0, ms) if isinstance(ms, int) else (1, str(ms)), r["agents"])
+
+
+def compare_markdown(reports: list[tuple[str, dict]]) -> str:
+    dhc = all(rep.get("suite") == "dhc" for _, rep in reports)
+    runs = []
+    for label, rep in reports:
+        runs.append((label, {_key(r): r for r in rep["results"]}))
+        if rep.get("greedy_results"):
+            runs.append((f"{label} [greedy]", {_key(r): r for r in rep["greedy_results"]}))
+    keys = sorted({k for _, rows in runs for k in rows})
+    suites = sorted({rep.get("suite", "?") for _, rep in reports})
+    out = [
+        f"# Comparison on {', '.join(suites)}",
+        "",
+        "Each cell: success rate / average steps over solved cases (TIRL Table III's definition) / "
+        "average steps with failures at the step limit (DHC's definition).",
+        "",
+    ]
+    head = ["map", "agents"] + [label for label, _ in runs]
+    solvers = paper_solvers() if dhc else []
+    head += [f"{s} steps (paper)" for s in solvers]
+    out += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for key in keys:
+        (_, ms), n = key
+        cells = [f"{ms}x{ms}" if isinstance(ms, int) else str(ms), str(n)]
+        for _, rows in runs:
+            r = rows.get(key)
+            cells.append(
+                "-"
+                if r is None
+                else f"{fmt(r, 'success_rate', 3)} / {fmt(r, 'avg_steps_success', 1)} / {fmt(r, 'avg_steps_all', 1)}"
+            )
+        paper = paper_steps(ms, n) if dhc else {}
+        cells += [f"{paper[s]:.2f}" if s in paper else "-" for s in solvers]
+        out.append("| " + " | ".join(cells) + " |")
+    if dhc:
+        t = table3()
+        out += ["", f"Paper columns: {t['metric']}, from {t['source']}. {t['success_rates']}."]
+    return "\n".join(out) + "\n"
+
+
+def compare(dirs: list[str | os.PathLike], out: str | os.PathLike, labels: list[str] | None = None) -> Path:
+    """Write OUT/report.md, OUT/compare.json, OUT/success.png and OUT/steps.png; returns report.md's path."""
+    reports = [load_report(d) for d in dirs]
+    if labels is not None and len(labels) != len(reports):
+        raise InputError(f"--labels names {len(labels)} reports but {len(reports)} were given")
+    names = labels or [rep["solver"] for rep in reports]
+    if len(set(names)) != len(names):  # the same solver twice (e.g. two checkpoints with one name): add the folder
+        names = [f"{n} ({Path(d).name})" for n, d in zip(names, dirs)]
+    pairs = list(zip(names, reports))
+    out = Path(out)
+    summary = {
+        "reports": [
+            {
+                "label": n,
+                "dir": str(d),
+                "solver": rep["solver"],
+                "suite": rep["suite"],
+                "results": rep["results"],
+                **({"greedy_results": rep["greedy_results"]} if rep.get("greedy_results") else {}),
+            }
+            for n, d, rep in zip(names, dirs, reports)
+        ]
+    }
+    write_text_atomic(out / "compare.json", json.dumps(summary, indent=1) + "\n")
+    write_text_atomic(out / "report.md", compare_markdown(pairs))
+    write_plots(pairs, out)
+    return out / "report.md"

@@ -1,0 +1,249 @@
+"""Evaluation episodes: a batch of cases under a policy, or one case under a planner.
+
+Policies: all cases of a task are stepped together in :class:`~tirl_phys.grid.BatchGridEnv`
+with ONE ``policy.act`` call per step on the active cases only (:class:`~.streams.BatchActor`
+gives each case its own random stream).  A deterministic policy whose joint state (all
+positions + all previous actions, which is everything its observations depend on) repeats is
+in a cycle it can never leave: the episode is stopped there and counted as a failure at the
+step limit, with its bounces extrapolated over the cycle to the limit, so the record equals
+what running to the limit would give.
+
+Planners: :func:`tirl_phys.experts.solve` under the time limit; the plan is replayed through
+the shared step rules (:func:`tirl_phys.rules.step_batch`, all steps as one batch) and counts
+as solved only if it is rule-valid, ends with every agent on its goal and fits the step limit.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from ..grid.env import BatchGridEnv
+from ..observation import Observation
+from ..plan import Plan
+from ..rules import step_batch
+from ..scenario import Scenario
+from . import records as R
+from .records import CaseRecord
+from .streams import BatchActor, case_rng
+
+
+def policy_episodes(
+    scenarios: Sequence[Scenario],
+    cases: Sequence[int],
+    policy,
+    max_steps: int,
+    *,
+    run: str = "main",
+    seed: int | None = None,
+    deterministic: bool = False,
+    map_size: int | str | None = None,
+    on_record: Callable[[CaseRecord], None] | None = None,
+    on_progress: Callable[[float], None] | None = None,
+) -> list[CaseRecord]:
+    """Evaluate ``policy`` on a batch of cases of one setting; records in the order cases finish.
+
+    ``seed`` None: the policy gets ``rng=None``; otherwise case k draws from
+    ``case_rng(seed, shape, N, k)``.  ``on_progress(x)`` receives progress in cases (fractions
+    while episodes run: each case contributes 1 in total).
+    """
+    env = BatchGridEnv(list(scenarios), max_steps=max_steps, border=policy.border)
+    B, N, L = env.batch_size, env.num_agents, env.max_steps
+    cases = np.asarray(cases, dtype=np.int64)
+    label = (
+        map_size
+        if map_size is not None
+        else (env.shape[0] if env.shape[0] == env.shape[1] else f"{env.shape[0]}x{env.shape[1]}")
+    )
+    gens = None if seed is None else [case_rng(seed, env.shape, N, int(k)) for k in cases]
+    actor = BatchActor(policy, gens, N)
+    obs = env.reset()
+
+    bounces = np.zeros(B, dtype=np.int64)
+    # arrival[b, i]: 1 + the last time index at which agent i was off its goal (0 if never): its cost
+    arrival = np.where(np.all(env.positions == env.goals, axis=-1), 0, 1).astype(np.int64)  # [B, N]
+    recorded = np.zeros(B, dtype=bool)
+    repeat: dict[int, tuple[int, int, int]] = {}  # b -> (repeat_at, period, bounces at the limit)
+    seen: list[dict[bytes, int]] | None = None
+    step_bounces: list[list[int]] | None = None
+    if deterministic:
+        seen = [{_state(env, b): 0} for b in range(B)]
+        step_bounces = [[] for _ in range(B)]
+    out: list[CaseRecord] = []
+    progress = 0.0
+
+    def emit(b: int) -> None:
+        if env.done[b]:
+            rec = CaseRecord(
+                run,
+                seed,
+                label,
+                N,
+                int(cases[b]),
+                scenarios[b].name,
+                True,
+                int(env.steps[b]),
+                L,
+                int(arrival[b].sum()),
+                int(bounces[b]),
+                R.SOLVED,
+            )
+        elif b in repeat:
+            at, period, total = repeat[b]
+            rec = CaseRecord(
+                run,
+                seed,
+                label,
+                N,
+                int(cases[b]),
+                scenarios[b].name,
+                False,
+                L,
+                L,
+                None,
+                total,
+                R.REPEAT,
+                repeat_at=at,
+                period=period,
+            )
+        else:
+            rec = CaseRecord(
+                run, seed, label, N, int(cases[b]), scenarios[b].name, False, L, L, None, int(bounces[b]), R.LIMIT
+            )
+        recorded[b] = True
+        out.append(rec)
+        if on_record is not None:
+            on_record(rec)
+
+    for b in np.flatnonzero(~env.active):  # solved at t = 0
+        emit(int(b))
+    while env.active.any():
+        act = np.flatnonzero(env.active)  # [A]
+        sub = Observation(obs.field[act], obs.prev_action[act], obs.position[act]).flat()  # [A*N, ...]
+        actions = np.zeros((B, N), dtype=np.int64)
+        actions[act] = actor.act(sub, act).reshape(len(act), N)
+        obs, _, _, bounced = env.step(actions)
+        nb = bounced.sum(axis=1)  # [B], zero for frozen cases
+        bounces += nb
+        off = np.any(env.positions != env.goals, axis=-1)  # [B, N]
+        moved = np.zeros(B, dtype=bool)
+        moved[act] = True
+        arrival = np.where(off & moved[:, None], env.steps[:, None] + 1, arrival)
+        if deterministic:
+            for b in act.tolist():
+                if not env.active[b]:
+                    continue
+                step_bounces[b].append(int(nb[b]))
+                key = _state(env, b)
+                t1 = int(env.steps[b])
+                t0 = seen[b].setdefault(key, t1)
+                if t0 != t1:  # the joint state at t1 equals the one at t0: a cycle of t1 - t0 steps
+                    cycle = step_bounces[b][t0:t1]  # bounces of steps t0+1 .. t1
+                    rest = L - t1
+                    total = int(bounces[b]) + (rest // len(cycle)) * sum(cycle) + sum(cycle[: rest % len(cycle)])
+                    repeat[b] = (t1, t1 - t0, total)
+                    env.truncated[b] = True  # freeze it: the env steps only active cases
+        finished = ~env.active & ~recorded
+        for b in np.flatnonzero(finished):
+            emit(int(b))
+        if on_progress is not None:
+            now = float(np.where(recorded, 1.0, env.steps / L).sum())
+            on_progress(now - progress)
+            progress = now
+    return out
+
+
+def _state(env: BatchGridEnv, b: int) -> bytes:
+    """A 128-bit digest of case b's joint state: everything a deterministic policy's next actions depend on.
+
+    Digests keep the memory small (a 64-agent state is 1.5 kB; an episode visits up to 386).
+    """
+    h = hashlib.blake2b(env.positions[b].tobytes(), digest_size=16)
+    h.update(env.prev_actions[b].tobytes())
+    return h.digest()
+
+
+def replay_plan(scenario: Scenario, plan: Plan) -> str | None:
+    """None if the plan is rule-valid from the scenario's start, else the first violation as text."""
+    pos = np.asarray(plan.positions, dtype=np.int64)  # [T+1, N, 2]
+    if pos.shape[1:] != (scenario.num_agents, 2):
+        return f"plan has {pos.shape[1]} agents, the scenario {scenario.num_agents}"
+    if not np.array_equal(pos[0], scenario.starts):
+        return "plan does not begin at the starts"
+    if plan.horizon == 0:
+        return None
+    acts = np.asarray(plan.actions, dtype=np.int64)
+    if np.any(acts < 0):
+        t, i = np.argwhere(acts < 0)[0]
+        return f"agent {i} jumps at step {t + 1} (not a 4-neighbour move)"
+    T = plan.horizon
+    goals = np.broadcast_to(scenario.goals, (T,) + scenario.goals.shape)
+    res = step_batch(scenario.obstacles, pos[:-1], goals, acts)  # every step of the plan as one batch
+    bad = np.any(res.positions != pos[1:], axis=-1) | res.bounced  # [T, N]
+    if bad.any():
+        t, i = np.argwhere(bad)[0]
+        return f"agent {i} at step {t + 1}: the rules refuse the move {tuple(pos[t, i])} -> {tuple(pos[t + 1, i])}"
+    return None
+
+
+def call_planner(scenario: Scenario, solver: str, epsilon: float | None, time_limit: float):
+    """(plan or None, status, reason) from :mod:`tirl_phys.experts` (``solve_detailed`` where it exists)."""
+    from .. import experts
+
+    eps = 10.0 if epsilon is None else float(epsilon)
+    detailed = getattr(experts, "solve_detailed", None)
+    if detailed is not None:
+        res = detailed(scenario, solver, eps, float(time_limit))
+        return res.plan, res.status, res.reason
+    plan = experts.solve(scenario, solver, eps, float(time_limit))
+    return plan, ("solved" if plan is not None else "timeout"), None
+
+
+def planner_case(
+    scenario: Scenario,
+    case: int,
+    solver: str,
+    epsilon: float | None,
+    time_limit: float,
+    max_steps: int,
+    map_size: int | str,
+    planner: Callable = call_planner,
+) -> CaseRecord:
+    """Solve one case with a planner and judge the plan (see the module docstring).
+
+    ``planner(scenario, solver, epsilon, time_limit) -> (plan | None, status, reason)``.
+    """
+    t0 = time.perf_counter()
+    try:
+        plan, status, reason = planner(scenario, solver, epsilon, time_limit)
+    except Exception as exc:  # a planner bug must not end the whole evaluation; it is recorded
+        plan, status, reason = None, "error", f"{type(exc).__name__}: {exc}"
+    wall = time.perf_counter() - t0
+    base = dict(
+        run="main",
+        seed=None,
+        map_size=map_size,
+        agents=scenario.num_agents,
+        case=int(case),
+        name=scenario.name,
+        limit=int(max_steps),
+        wall_s=round(wall, 4),
+    )
+    fail = dict(success=False, steps=int(max_steps), soc=None, bounces=0)
+    if plan is None:
+        end = R.TIMEOUT if status == "timeout" else R.NO_SOLUTION
+        return CaseRecord(**fail, end=end, detail=reason, **base)
+    why = replay_plan(scenario, plan)
+    if why is None and not np.array_equal(plan.positions[-1], scenario.goals):
+        why = "the plan does not end with every agent on its goal"
+    if why is not None:
+        return CaseRecord(**fail, end=R.INVALID, detail=why, **base)
+    at_goal = np.all(plan.positions == scenario.goals[None], axis=(1, 2))  # [T+1]
+    T = int(np.argmax(at_goal))  # the env would end the episode at the first all-on-goal time
+    if T > max_steps:
+        return CaseRecord(**fail, end=R.OVER_LIMIT, detail=f"the plan needs {T} steps", **base)
+    soc = Plan(plan.positions[: T + 1]).sum_of_costs(scenario.goals)
+    return CaseRecord(success=True, steps=T, soc=int(soc), bounces=0, end=R.SOLVED, **base)

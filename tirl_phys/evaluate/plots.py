@@ -1,0 +1,123 @@
+"""Benchmark plots: success rate and average steps against team size (the paper's Fig. 6-9 axes).
+
+One line per map size, and per solver when several reports are drawn together
+(``tirl-phys eval-compare``).  Colour = solver (and run), line style = map size; seeded runs
+carry error bars of one standard deviation over seeds.  The steps plot shows the paper's
+Table III (TIRL, ODrM*) in grey for the DHC suite.  Matplotlib's Agg canvas, no pyplot state,
+written atomically.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from .paper import table3
+
+STYLES = ("-", "--", ":", "-.")
+PAPER_MARKERS = ("s", "^", "D", "v")
+
+
+def _size_order(ms) -> tuple:
+    return (0, ms, "") if isinstance(ms, int) else (1, 0, str(ms))
+
+
+def _series(label: str, rows: list[dict], metric: str):
+    """{map_size: (agents, values, stds)} of one run's rows."""
+    out: dict = {}
+    for r in rows:
+        if r.get(metric) is None:
+            continue
+        xs, ys, es = out.setdefault(r["map_size"], ([], [], []))
+        xs.append(r["agents"])
+        ys.append(r[metric])
+        es.append(r.get(f"{metric}_std") or 0.0)
+    return out
+
+
+def _lines(reports: list[tuple[str, dict]]):
+    """(label, rows) per drawn run: each report's main run and, where present, its greedy run."""
+    for label, rep in reports:
+        yield label, rep["results"]
+        if rep.get("greedy_results"):
+            yield f"{label} [greedy]", rep["greedy_results"]
+
+
+def _save(fig: Figure, path: Path) -> None:
+    FigureCanvasAgg(fig)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, format="png", dpi=120)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def plot(reports: list[tuple[str, dict]], metric: str, ylabel: str, path: str | os.PathLike, paper: bool) -> Path:
+    fig = Figure(figsize=(7.0, 4.6))
+    ax = fig.add_subplot(1, 1, 1)
+    sizes = sorted({r["map_size"] for _, rep in reports for r in rep["results"]}, key=_size_order)
+    style = {ms: STYLES[i % len(STYLES)] for i, ms in enumerate(sizes)}
+    agents = set()
+    for c, (label, rows) in enumerate(_lines(reports)):
+        for ms, (xs, ys, es) in sorted(_series(label, rows, metric).items(), key=lambda kv: _size_order(kv[0])):
+            agents.update(xs)
+            name = f"{label}, {ms}x{ms}" if isinstance(ms, int) else f"{label}, {ms}"
+            ax.errorbar(
+                xs,
+                ys,
+                yerr=es if any(es) else None,
+                color=f"C{c % 10}",
+                linestyle=style[ms],
+                marker="o",
+                markersize=4,
+                capsize=3,
+                label=name,
+            )
+    if paper:
+        t = table3()
+        for k, (solver, by_size) in enumerate(t["average_steps"].items()):
+            for ms, vals in by_size.items():
+                if int(ms) in sizes:
+                    ax.plot(
+                        t["agents"],
+                        vals,
+                        color="0.55",
+                        linestyle=style[int(ms)],
+                        marker=PAPER_MARKERS[k],
+                        markersize=4,
+                        linewidth=1,
+                        label=f"paper {solver}, {ms}x{ms}",
+                    )
+                    agents.update(t["agents"])
+    ax.set_xscale("log", base=2)
+    ticks = sorted(agents)
+    ax.set_xticks(ticks)
+    ax.set_xticklabels([str(a) for a in ticks])
+    ax.set_xlabel("team size (agents)")
+    ax.set_ylabel(ylabel)
+    if metric == "success_rate":
+        ax.set_ylim(-0.02, 1.02)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    path = Path(path)
+    _save(fig, path)
+    return path
+
+
+def write_plots(reports: list[tuple[str, dict]], out: str | os.PathLike) -> tuple[Path, Path]:
+    """DIR/success.png and DIR/steps.png for one or several reports (label, report)."""
+    out = Path(out)
+    dhc = all(rep.get("suite") == "dhc" for _, rep in reports)
+    a = plot(reports, "success_rate", "success rate", out / "success.png", paper=False)
+    b = plot(reports, "avg_steps_success", "average steps (solved cases)", out / "steps.png", paper=dhc)
+    return a, b

@@ -1,0 +1,146 @@
+"""What ``--solver`` names: a learned policy, a planner, or a hand-written baseline.
+
+- ``policy:PATH``: a checkpoint, loaded with :func:`tirl_phys.policy.load`; ``selection`` and
+  ``temperature`` override the action selection stored in it;
+- ``odrmstar[:EPS]`` (inflation, default 10) and ``cbs``: centralized planners from
+  :func:`tirl_phys.experts.solve`, run under a per-case time limit;
+- ``greedy`` and ``random``: the baselines of :mod:`tirl_phys.baselines`.
+
+A spec is a small frozen value that travels to worker processes (spawn-safe); each process
+builds the policy from it once (:func:`build_policy`, cached).
+
+Runs: a solver is evaluated in run ``"main"`` (as configured; with ``seeds`` seeds when it is
+stochastic) and, for a stochastic policy, also in run ``"greedy"``: the same network executed
+with argmax (the greedy baseline with first-move tie-breaking), as the training probe showed
+the two differ a lot in crowds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+from ..baselines import BASELINES, GreedyPolicy, RandomPolicy
+from ..errors import InputError
+
+PLANNERS = ("odrmstar", "cbs")
+DEFAULT_EPSILON = 10.0
+RUNS = ("main", "greedy")
+
+
+@dataclass(frozen=True)
+class SolverSpec:
+    kind: str  # "policy" | "planner" | "baseline"
+    name: str  # checkpoint path, planner name or baseline name
+    epsilon: float | None = None  # planners: ODrM*'s inflation
+    selection: str | None = None  # policies: override of the checkpoint's selection mode
+    temperature: float | None = None  # policies: override of the softmax temperature
+
+    @property
+    def label(self) -> str:
+        """The solver as reports name it."""
+        if self.kind == "planner":
+            return f"odrmstar:{self.epsilon:g}" if self.name == "odrmstar" else self.name
+        if self.kind == "policy":
+            extra = []
+            if self.selection:
+                extra.append(self.selection)
+            if self.temperature is not None:
+                extra.append(f"T={self.temperature:g}")
+            return f"policy:{self.name}" + (f" ({', '.join(extra)})" if extra else "")
+        return self.name
+
+    @property
+    def batched(self) -> bool:
+        return self.kind != "planner"
+
+
+def parse_solver(text: str, selection: str | None = None, temperature: float | None = None) -> SolverSpec:
+    """Parse ``--solver`` (see the module docstring); bad input is an InputError."""
+    text = str(text).strip()
+    if (selection is not None or temperature is not None) and not text.startswith("policy:"):
+        raise InputError("--selection and --temperature apply to policy:PATH solvers only")
+    if text.startswith("policy:"):
+        path = text[len("policy:") :]
+        if not path:
+            raise InputError("policy:PATH needs a checkpoint path")
+        if not Path(path).is_file():
+            raise InputError(f"checkpoint {path}: no such file")
+        if selection is not None and selection not in ("greedy", "softmax"):
+            raise InputError(f"--selection must be greedy or softmax, got {selection!r}")
+        if temperature is not None and not temperature > 0:
+            raise InputError(f"--temperature must be > 0, got {temperature}")
+        return SolverSpec("policy", path, selection=selection, temperature=temperature)
+    head, _, arg = text.partition(":")
+    if head in PLANNERS:
+        if head == "cbs":
+            if arg:
+                raise InputError(f"cbs takes no parameter, got {text!r}")
+            return SolverSpec("planner", "cbs")
+        try:
+            eps = float(arg) if arg else DEFAULT_EPSILON
+        except ValueError:
+            raise InputError(f"odrmstar:EPS needs a number, got {arg!r}") from None
+        if not eps >= 1.0:
+            raise InputError(f"ODrM*'s inflation must be >= 1, got {eps}")
+        return SolverSpec("planner", "odrmstar", epsilon=eps)
+    if text in BASELINES:
+        return SolverSpec("baseline", text)
+    known = ", ".join(["policy:PATH", "odrmstar[:EPS]", "cbs", *BASELINES])
+    raise InputError(f"unknown solver {text!r} (expected one of: {known})")
+
+
+def is_deterministic(policy) -> bool:
+    """Whether the policy's action is a function of its observation (no sampling).
+
+    A policy says so with a ``deterministic`` attribute, or through its action selection
+    (``selection.mode == "greedy"``); anything else is treated as stochastic, which only
+    costs the early stop of repeating episodes.
+    """
+    flag = getattr(policy, "deterministic", None)
+    if flag is not None:
+        return bool(flag)
+    sel = getattr(policy, "selection", None)
+    return getattr(sel, "mode", sel) == "greedy"
+
+
+@lru_cache(maxsize=8)
+def _checkpoint(path: str):
+    from ..policy import load
+
+    return load(path)
+
+
+@lru_cache(maxsize=16)
+def build_policy(spec: SolverSpec, run: str = "main"):
+    """The PolicyLike for ``spec`` in ``run`` ("main" or "greedy"), built once per process."""
+    if spec.kind == "baseline":
+        if spec.name == "greedy":
+            return GreedyPolicy("first" if run == "greedy" else "random")
+        if run == "greedy":
+            raise ValueError("the random baseline has no greedy run")
+        return RandomPolicy()
+    if spec.kind == "policy":
+        base = _checkpoint(spec.name)
+        sel = base.selection
+        changes = {}
+        if spec.selection is not None:
+            changes["mode"] = spec.selection
+        if spec.temperature is not None:
+            changes["temperature"] = float(spec.temperature)
+        if run == "greedy":
+            changes["mode"] = "greedy"
+        return base.with_selection(dataclasses.replace(sel, **changes)) if changes else base
+    raise ValueError(f"{spec.label} is a planner, not a policy")
+
+
+def runs_for(spec: SolverSpec, greedy_too: bool = True) -> tuple[str, ...]:
+    """The runs a solver is evaluated in: ("main",) plus "greedy" for a stochastic policy that has one."""
+    if spec.kind == "planner" or not greedy_too:
+        return ("main",)
+    main = build_policy(spec, "main")
+    if is_deterministic(main) or (spec.kind == "baseline" and spec.name == "random"):
+        return ("main",)
+    return RUNS

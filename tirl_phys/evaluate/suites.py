@@ -1,0 +1,189 @@
+"""Benchmark suites: named collections of settings (map shape x team size), each a list of cases.
+
+Spec strings (the ``--suite`` argument of ``tirl-phys eval``):
+- ``dhc``: the DHC test set shipped with the package (:func:`tirl_phys.benchmarks.load_dhc`),
+  40x40 and 80x80, 4-64 agents, 200 cases per setting;
+- ``movingai DIR``: every MovingAI ``.scen`` under DIR (with its ``.map``), the first N agents of
+  each file for each requested team size; files with the same map shape form one setting;
+- ``random:SIZE:AGENTS:DENSITY:SEED``: :func:`tirl_phys.generate.random_suite` (SIZE and AGENTS
+  may be comma lists; 200 cases unless ``cases`` is given).
+
+``sizes``, ``agents`` and ``cases`` filter every suite alike: keep the settings whose map side is
+in ``sizes`` and whose team size is in ``agents``, and the first ``cases`` cases of each.
+A case keeps its index in the full setting, which seeds its random stream (see streams.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..benchmarks import AGENTS as DHC_AGENTS
+from ..benchmarks import SIZES as DHC_SIZES
+from ..benchmarks import load_dhc
+from ..errors import InputError
+from ..grid.env import default_max_steps
+from ..scenario import Scenario
+
+DEFAULT_AGENTS = DHC_AGENTS
+RANDOM_CASES = 200  # DHC's count per setting
+
+
+def map_label(shape: tuple[int, int]) -> int | str:
+    """How a setting's map is named in reports: the side of a square map, else 'HxW'."""
+    H, W = shape
+    return int(H) if H == W else f"{H}x{W}"
+
+
+@dataclass(frozen=True, eq=False)
+class Setting:
+    """One row of the benchmark table: cases sharing a map shape and a team size."""
+
+    shape: tuple[int, int]
+    agents: int
+    scenarios: tuple[Scenario, ...]
+    cases: tuple[int, ...]  # index of each scenario in the full setting
+
+    @property
+    def map_size(self) -> int | str:
+        return map_label(self.shape)
+
+    @property
+    def key(self) -> tuple[int | str, int]:
+        return (self.map_size, self.agents)
+
+    def step_limit(self, max_steps: int | None = None) -> int:
+        """TIRL's limits (256 up to 40x40, 386 beyond) unless the caller fixes one."""
+        return default_max_steps(self.shape) if max_steps is None else int(max_steps)
+
+    def subset(self, cases: Sequence[int]) -> Setting:
+        """The same setting restricted to the given case indices (in this setting's order)."""
+        want = set(int(c) for c in cases)
+        keep = [(s, c) for s, c in zip(self.scenarios, self.cases) if c in want]
+        return Setting(self.shape, self.agents, tuple(s for s, _ in keep), tuple(c for _, c in keep))
+
+
+@dataclass(frozen=True, eq=False)
+class Suite:
+    name: str
+    settings: tuple[Setting, ...]
+
+    @property
+    def num_cases(self) -> int:
+        return sum(len(s.cases) for s in self.settings)
+
+
+def _ints(text: str, what: str) -> tuple[int, ...]:
+    try:
+        vals = tuple(int(v) for v in str(text).split(",") if v.strip())
+    except ValueError:
+        raise InputError(f"{what} must be comma-separated integers, got {text!r}") from None
+    if not vals or any(v <= 0 for v in vals):
+        raise InputError(f"{what} must be positive integers, got {text!r}")
+    return vals
+
+
+def parse_ints(text: str | None, what: str) -> tuple[int, ...] | None:
+    """'4,8,16' -> (4, 8, 16); None stays None."""
+    return None if text is None else _ints(text, what)
+
+
+def _finish(name: str, settings: list[Setting], cases: int | None) -> Suite:
+    if cases is not None:
+        if cases <= 0:
+            raise InputError(f"--cases must be positive, got {cases}")
+        settings = [Setting(s.shape, s.agents, s.scenarios[:cases], s.cases[:cases]) for s in settings]
+    settings = [s for s in settings if s.cases]
+    if not settings:
+        raise InputError(f"suite {name}: no setting left after the --sizes/--agents filters")
+    settings.sort(key=lambda s: (s.shape, s.agents))
+    return Suite(name, tuple(settings))
+
+
+def dhc_suite(sizes=None, agents=None, cases: int | None = None) -> Suite:
+    sizes = tuple(sizes) if sizes else DHC_SIZES
+    agents = tuple(agents) if agents else DHC_AGENTS
+    bad = [s for s in sizes if s not in DHC_SIZES] + [a for a in agents if a not in DHC_AGENTS]
+    if bad:
+        raise InputError(f"the DHC suite has map sizes {DHC_SIZES} and team sizes {DHC_AGENTS}; got {bad[0]}")
+    if cases is not None and cases > 200:
+        raise InputError(f"the DHC suite has 200 cases per setting; --cases {cases} asks for more")
+    settings = []
+    for size in sizes:
+        for n in agents:
+            scs = load_dhc(size, n)
+            settings.append(Setting((size, size), n, tuple(scs), tuple(range(len(scs)))))
+    return _finish("dhc", settings, cases)
+
+
+def movingai_suite(directory: str | Path, sizes=None, agents=None, cases: int | None = None) -> Suite:
+    root = Path(directory)
+    if not root.is_dir():
+        raise InputError(f"{root}: not a directory (the movingai suite needs a folder of .map/.scen files)")
+    files = sorted(root.rglob("*.scen"))
+    if not files:
+        raise InputError(f"{root}: no MovingAI .scen files found")
+    agents = tuple(agents) if agents else DEFAULT_AGENTS
+    groups: dict[tuple[tuple[int, int], int], list[Scenario]] = {}
+    for path in files:
+        for n in agents:
+            sc = Scenario.load(path, agents=n)  # a ScenarioError names the file and the reason
+            groups.setdefault((sc.shape, n), []).append(sc)
+    settings = [
+        Setting(shape, n, tuple(scs), tuple(range(len(scs))))
+        for (shape, n), scs in groups.items()
+        if not sizes or max(shape) in sizes
+    ]
+    return _finish(f"movingai:{root}", settings, cases)
+
+
+def random_suite_spec(spec: str, sizes=None, agents=None, cases: int | None = None) -> Suite:
+    from ..generate import random_suite
+
+    parts = spec.split(":")
+    if len(parts) != 5:
+        raise InputError(f"random suite must be random:SIZE:AGENTS:DENSITY:SEED, got {spec!r}")
+    _, size_s, agents_s, density_s, seed_s = parts
+    side = _ints(size_s, "random suite SIZE")
+    teams = _ints(agents_s, "random suite AGENTS")
+    try:
+        density, seed = float(density_s), int(seed_s)
+    except ValueError:
+        raise InputError(f"random suite DENSITY must be a number and SEED an integer, got {spec!r}") from None
+    if not 0.0 <= density < 1.0:
+        raise InputError(f"random suite DENSITY must lie in [0, 1), got {density}")
+    side = tuple(s for s in side if not sizes or s in sizes)
+    teams = tuple(n for n in teams if not agents or n in agents)
+    count = RANDOM_CASES if cases is None else cases
+    settings = []
+    for s in side:
+        for n in teams:
+            scs = random_suite(seed, s, n, density, count)
+            settings.append(Setting((s, s), n, tuple(scs), tuple(range(len(scs)))))
+    return _finish(spec, settings, None)
+
+
+def load_suite(spec: Sequence[str] | str, sizes=None, agents=None, cases: int | None = None) -> Suite:
+    """Parse a suite spec (see the module docstring) into its settings."""
+    words = [spec] if isinstance(spec, str) else list(spec)
+    if not words:
+        raise InputError("no suite given")
+    head = words[0]
+    if head == "dhc" and len(words) == 1:
+        return dhc_suite(sizes, agents, cases)
+    if head == "movingai":
+        if len(words) != 2:
+            raise InputError("the movingai suite needs its folder: --suite movingai DIR")
+        return movingai_suite(words[1], sizes, agents, cases)
+    if head.startswith("random:") and len(words) == 1:
+        return random_suite_spec(head, sizes, agents, cases)
+    raise InputError(
+        f"unknown suite {' '.join(words)!r} (expected dhc, movingai DIR or random:SIZE:AGENTS:DENSITY:SEED)"
+    )
+
+
+def suite_spec_text(spec: Sequence[str] | str) -> str:
+    """The suite spec as one string (report field)."""
+    words = [spec] if isinstance(spec, str) else list(spec)
+    return words[0] if len(words) == 1 else f"{words[0]}:{words[1]}"
