@@ -1,0 +1,266 @@
+"""Audit of a physics run: continuous (contacts, clearance, tracking, settling) and discrete (grid) checks.
+
+A run is **clean** when: no robot-robot and no robot-obstacle contact was recorded; the executed
+cell sequence has no vertex, swap or obstacle conflict and every joint move is exactly what the
+step rules make of the commanded actions; it is identical (cells and actions) to the reference plan
+when one is given (the pure grid rollout of the same policy and seed, or the executed plan itself);
+and the executor reported no failure.  Reaching the goals is reported (``success``) but is not part
+of "clean": a collision-free, grid-identical run of a policy that times out is still a valid run.
+
+``Audit.to_dict()`` schema (audit.json), units m / s / rad:
+    version: int (1); clean: bool; success: bool; mode: "policy" | "plan"; failure: str
+    scenario: {name, shape [H, W], num_robots, cell_size}
+    steps: int (decision steps executed); sim_time: float (s)
+    contacts: {robot_robot: int, robot_obstacle: int, max_depth: float,
+               events: [{time, step, kind, body_a, body_b, depth, position [x, y, z], duration}]}
+    clearance: {min: float | null (null with one robot), time: float, step: int, robots: [name, name]}
+    tracking: {max: [float per robot], rms: [float per robot], max_overall: float, robots: [names]}
+    settling: {max: float, mean: float, per_step: [float], unsettled_steps: [int]}
+    discrete: {conflicts: [{step, kind: "vertex"|"swap"|"obstacle"|"jump", agents: [int], cell: [r, c]}],
+               rule_mismatches: [{step, agents: [int]}],
+               reference: "identical" | "different" | "none", first_difference: int | null}
+    issues: [str]  (why the run is not clean, one line each; empty when clean)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..plan import Plan
+from ..rules import MOVES, step_batch
+from ..scenario import write_text_atomic
+from .footprint import min_clearance
+from .trace import PhysicsTrace
+
+AUDIT_VERSION = 1
+
+
+@dataclass(frozen=True, eq=False)
+class Audit:
+    """Result of :func:`audit` (see the module docstring for the meaning of every field)."""
+
+    clean: bool
+    success: bool
+    report: dict
+    issues: tuple[str, ...]
+    reference: Plan | None = field(default=None, repr=False)
+
+    def to_dict(self) -> dict:
+        return self.report
+
+    def verdict(self) -> str:
+        """One line: CLEAN / NOT CLEAN, the key figures and the first reasons."""
+        r = self.report
+        c = r["clearance"]["min"]
+        figures = (
+            f"{r['scenario']['num_robots']} robots, {r['steps']} steps, {r['sim_time']:.1f} s simulated, "
+            f"{'goals reached' if self.success else 'goals NOT reached'}; "
+            f"contacts {r['contacts']['robot_robot']} robot-robot / {r['contacts']['robot_obstacle']} robot-obstacle, "
+            f"min clearance {'n/a' if c is None else f'{c * 1000:.1f} mm'}, "
+            f"max track error {r['tracking']['max_overall'] * 1000:.1f} mm, grid reference {r['discrete']['reference']}"
+        )
+        if self.clean:
+            return f"CLEAN: {figures}"
+        more = f" (+{len(self.issues) - 2} more)" if len(self.issues) > 2 else ""
+        return f"NOT CLEAN: {'; '.join(self.issues[:2])}{more} | {figures}"
+
+
+def discrete_conflicts(plan: Plan, obstacles: np.ndarray) -> list[dict]:
+    """Vertex, swap, obstacle and jump conflicts of a cell sequence (int[T+1, N, 2])."""
+    pos = plan.positions
+    H, W = obstacles.shape
+    out: list[dict] = []
+    for t in range(plan.horizon):
+        a, b = pos[t], pos[t + 1]
+        d = np.abs(b - a).sum(-1)
+        for i in np.flatnonzero(d > 1):
+            out.append({"step": t, "kind": "jump", "agents": [int(i)], "cell": b[i].tolist()})
+        inside = (b[:, 0] >= 0) & (b[:, 0] < H) & (b[:, 1] >= 0) & (b[:, 1] < W)
+        blocked = ~inside
+        blocked[inside] = obstacles[b[inside, 0], b[inside, 1]]
+        for i in np.flatnonzero(blocked):
+            out.append({"step": t, "kind": "obstacle", "agents": [int(i)], "cell": b[i].tolist()})
+        cells, inv, counts = np.unique(b, axis=0, return_inverse=True, return_counts=True)
+        for k in np.flatnonzero(counts > 1):
+            agents = np.flatnonzero(inv.reshape(-1) == k).tolist()
+            out.append({"step": t, "kind": "vertex", "agents": agents, "cell": cells[k].tolist()})
+        # swap: i goes to j's cell while j goes to i's
+        moved = np.flatnonzero(d == 1)
+        where = {tuple(a[j]): int(j) for j in range(len(a))}
+        for i in moved:
+            j = where.get(tuple(b[i]))
+            if j is not None and j > i and np.array_equal(b[j], a[i]):
+                out.append({"step": t, "kind": "swap", "agents": [int(i), j], "cell": b[i].tolist()})
+    return out
+
+
+def rule_mismatches(plan: Plan, obstacles: np.ndarray, goals: np.ndarray) -> list[dict]:
+    """Steps where the cells reached differ from what the step rules make of the commanded actions."""
+    T = plan.horizon
+    if T == 0:
+        return []
+    acts = plan.actions
+    valid = (acts >= 0) & (acts < len(MOVES))
+    out = []
+    for t in range(T):
+        if not valid[t].all():
+            out.append({"step": t, "agents": np.flatnonzero(~valid[t]).tolist()})
+            continue
+        expect = step_batch(obstacles[None], plan.positions[t][None], goals[None], acts[t][None]).positions[0]
+        bad = np.flatnonzero(np.any(expect != plan.positions[t + 1], axis=-1))
+        if len(bad):
+            out.append({"step": t, "agents": bad.tolist()})
+    return out
+
+
+def first_difference(a: Plan, b: Plan) -> int | None:
+    """First step index at which two plans differ (cells at t or action t); None when identical."""
+    T = max(a.horizon, b.horizon)
+    for t in range(T + 1):
+        if t > a.horizon or t > b.horizon:
+            return t
+        if not np.array_equal(a.positions[t], b.positions[t]):
+            return t
+        if t < min(a.horizon, b.horizon) and not np.array_equal(a.actions[t], b.actions[t]):
+            return t
+    return None
+
+
+def audit(trace: PhysicsTrace, reference_plan: Plan | None = None) -> Audit:
+    """Check ``trace``; ``reference_plan``: the grid rollout of the same policy/seed, or the plan that was executed."""
+    sc = trace.scenario
+    names = list(trace.robot_names)
+    issues: list[str] = []
+
+    # continuous: contacts
+    rr = [c for c in trace.contacts if c.kind == "robot-robot"]
+    ro = [c for c in trace.contacts if c.kind == "robot-obstacle"]
+    for kind, evs in (("robot-robot", rr), ("robot-obstacle", ro)):
+        if evs:
+            e = max(evs, key=lambda e: e.depth)
+            issues.append(
+                f"{len(evs)} {kind} contact(s), deepest {e.depth * 1000:.1f} mm at t={e.time:.2f} s "
+                f"(step {e.step}, {e.body_a} - {e.body_b})"
+            )
+    max_depth = max((c.depth for c in trace.contacts), default=0.0)
+
+    # continuous: clearance (the pair is recomputed at the worst sample)
+    clearance: dict = {"min": None, "time": None, "step": None, "robots": []}
+    if trace.num_robots > 1 and len(trace.clearance):
+        k = int(np.argmin(trace.clearance))
+        agv_hl, agv_hw = _footprint(trace)
+        _, (i, j) = min_clearance(trace.pose[k], agv_hl, agv_hw)
+        clearance = {
+            "min": float(trace.clearance[k]),
+            "time": float(trace.time[k]),
+            "step": int(trace.step[k]),
+            "robots": [names[i], names[j]],
+        }
+        if trace.clearance[k] <= 0 and not rr:
+            issues.append(f"robot footprints overlap by {-trace.clearance[k] * 1000:.1f} mm at t={trace.time[k]:.2f} s")
+
+    # continuous: tracking and settling
+    te = trace.track_error
+    tmax = te.max(axis=0) if len(te) else np.zeros(trace.num_robots)
+    trms = np.sqrt((te**2).mean(axis=0)) if len(te) else np.zeros(trace.num_robots)
+    st = np.asarray(trace.settle_time, dtype=np.float64)
+    unsettled = [int(t) for t in trace.info.get("unsettled_steps", [])]
+
+    # discrete
+    conflicts = discrete_conflicts(trace.plan, sc.obstacles)
+    mismatches = rule_mismatches(trace.plan, sc.obstacles, sc.goals)
+    for c in conflicts[:3]:
+        issues.append(f"{c['kind']} conflict at step {c['step']}: agents {c['agents']} at cell {tuple(c['cell'])}")
+    if len(conflicts) > 3:
+        issues.append(f"{len(conflicts) - 3} more discrete conflicts")
+    if mismatches:
+        m = mismatches[0]
+        issues.append(
+            f"{len(mismatches)} step(s) where the cells reached are not what the step rules allow "
+            f"(first: step {m['step']}, agents {m['agents']})"
+        )
+    ref_state, diff = "none", None
+    if reference_plan is not None:
+        diff = first_difference(trace.plan, reference_plan)
+        ref_state = "identical" if diff is None else "different"
+        if diff is not None:
+            issues.append(f"executed cells differ from the grid reference from step {diff}")
+    if trace.failure:
+        issues.append(f"run stopped: {trace.failure}")
+
+    clean = not issues
+    report = {
+        "version": AUDIT_VERSION,
+        "clean": clean,
+        "success": bool(trace.success),
+        "mode": trace.mode,
+        "failure": trace.failure,
+        "scenario": {
+            "name": sc.name,
+            "shape": list(sc.shape),
+            "num_robots": trace.num_robots,
+            "cell_size": sc.cell_size,
+        },
+        "steps": trace.plan.horizon,
+        "sim_time": trace.duration,
+        "contacts": {
+            "robot_robot": len(rr),
+            "robot_obstacle": len(ro),
+            "max_depth": float(max_depth),
+            "events": [c.to_dict() for c in trace.contacts],
+        },
+        "clearance": clearance,
+        "tracking": {
+            "max": [float(v) for v in tmax],
+            "rms": [float(v) for v in trms],
+            "max_overall": float(tmax.max(initial=0.0)),
+            "robots": names,
+        },
+        "settling": {
+            "max": float(st.max(initial=0.0)),
+            "mean": float(st.mean()) if len(st) else 0.0,
+            "per_step": [float(v) for v in st],
+            "unsettled_steps": unsettled,
+        },
+        "discrete": {
+            "conflicts": conflicts,
+            "rule_mismatches": mismatches,
+            "reference": ref_state,
+            "first_difference": diff,
+        },
+        "issues": list(issues),
+    }
+    return Audit(
+        clean=clean, success=bool(trace.success), report=report, issues=tuple(issues), reference=reference_plan
+    )
+
+
+def _footprint(trace: PhysicsTrace) -> tuple[float, float]:
+    """The AGV footprint used by the run (read from its asset; the default AGV when the path is gone)."""
+    from .agv import AgvParams
+
+    xml = trace.info.get("agv")
+    try:
+        agv = AgvParams(xml) if xml and Path(xml).is_file() else AgvParams()
+    except Exception:  # an asset that no longer compiles: fall back to the default robot
+        agv = AgvParams()
+    return agv.half_length, agv.half_width
+
+
+def write_run(out_dir: str | os.PathLike, trace: PhysicsTrace, result: Audit) -> Path:
+    """Write out_dir/{trace.npz, trace.json, model.xml, plan.json, reference.json (if any), audit.json}, atomically."""
+    d = Path(out_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    trace.save(d)
+    trace.plan.save(d / "plan.json")
+    if result.reference is not None:
+        result.reference.save(d / "reference.json")
+    elif (d / "reference.json").exists():
+        (d / "reference.json").unlink()  # a stale reference from an earlier run must not be audited against
+    write_text_atomic(d / "audit.json", json.dumps(result.to_dict(), indent=1) + "\n")
+    return d

@@ -1,0 +1,71 @@
+"""Tracking controller for differential-drive robots: pure functions over all robots at once.
+
+Errors are expressed in each robot's own frame (along-track ``ex``, cross-track ``ey``) plus the
+heading error ``eth``; the command is the reference's feed-forward (v_r, omega_r) plus feedback
+(after Kanayama et al. 1990, with the heading term not scaled by v_r so in-place turns and holds
+are also corrected):
+
+    v     = v_r cos(eth) + k_along ex
+    omega = omega_r + k_cross v_r ey + k_heading sin(eth)
+
+Cross-track error cannot be removed while standing (non-holonomic); it is removed by the next move.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Feedback gains: k_along (1/s), k_cross (1/m^2), k_heading (1/s)."""
+
+    k_along: float = 5.0
+    k_cross: float = 50.0
+    k_heading: float = 8.0
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angles to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def yaw_from_quat(q: np.ndarray) -> np.ndarray:
+    """MuJoCo quaternions float[..., 4] (w, x, y, z) -> yaw float[...] about +z."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def tracking_errors(pose: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """pose, ref float[N, 3] (x, y, yaw) -> (along, cross, heading) errors float[N] each, in the robot frame."""
+    dx = ref[:, 0] - pose[:, 0]  # [N]
+    dy = ref[:, 1] - pose[:, 1]
+    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    ex = c * dx + s * dy
+    ey = -s * dx + c * dy
+    eth = wrap_angle(ref[:, 2] - pose[:, 2])
+    return ex, ey, eth
+
+
+def body_command(pose: np.ndarray, ref: np.ndarray, ref_vel: np.ndarray, gains: Gains) -> np.ndarray:
+    """Body velocity commands float[N, 2] (v m/s, omega rad/s) from pose/ref float[N, 3] and ref_vel float[N, 2]."""
+    ex, ey, eth = tracking_errors(pose, ref)
+    v_r, w_r = ref_vel[:, 0], ref_vel[:, 1]
+    v = v_r * np.cos(eth) + gains.k_along * ex
+    w = w_r + gains.k_cross * v_r * ey + gains.k_heading * np.sin(eth)
+    return np.stack([v, w], axis=-1)
+
+
+def wheel_speeds(cmd: np.ndarray, wheel_radius: float, track: float, max_speed: float) -> np.ndarray:
+    """Body commands float[N, 2] (v, omega) -> wheel angular speeds float[N, 2] (left, right), rad/s.
+
+    When a wheel would exceed ``max_speed`` both are scaled down together, so the path curvature is kept.
+    """
+    v, w = cmd[:, 0], cmd[:, 1]
+    half = track / 2
+    wheels = np.stack([(v - w * half) / wheel_radius, (v + w * half) / wheel_radius], axis=-1)  # [N, 2]
+    peak = np.abs(wheels).max(axis=1, keepdims=True)  # [N, 1]
+    scale = np.where(peak > max_speed, max_speed / np.maximum(peak, 1e-12), 1.0)
+    return wheels * scale

@@ -1,0 +1,491 @@
+"""Closed-loop execution of a grid policy (or a Plan) by simulated differential-drive AGVs.
+
+One decision step, as on real robots:
+1. read every robot's pose from MuJoCo and map it to its cell (frames.world_to_cell); a robot
+   farther than ``cell_tolerance`` from a cell centre stops the run (recorded as the trace's failure);
+2. policy mode: build the grid observations with the policy's border, ask the policy
+   (``policy.act(obs.flat(), rng)``), apply the shared step rules (``rules.step_batch``) to decide who
+   moves; plan mode: the plan's next cells are the targets (executed literally, so an illegal plan
+   really collides and the audit sees it);
+3. motion, in lockstep phases shared by all robots of the step: an in-place turn for every mover whose
+   heading must change (all turns stretched to the slowest one with ruckig's ``minimum_duration``),
+   then one straight cell move (one ruckig profile, identical for every mover, so followers keep their
+   spacing), then a hold until every robot is within the settle tolerances or ``step_timeout``;
+4. repeat until all robots are on their goals or the step limit.
+
+Time: physics steps of ``sim_dt``; the controller runs every ``control_dt`` (a whole multiple);
+samples are recorded every ``record_dt`` (at the first physics step at or after each sample time).
+Every physics step is scanned for robot-robot and robot-obstacle contacts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from ..errors import InputError
+from ..observation import BatchObserver, make_observation
+from ..plan import Plan
+from ..rules import NUM_ACTIONS, action_between, step_batch
+from ..scenario import Scenario
+from . import consts
+from .agv import AgvParams
+from .control import Gains, body_command, tracking_errors, wheel_speeds, wrap_angle, yaw_from_quat
+from .footprint import min_clearance
+from .frames import ACTION_HEADING, cell_to_world, world_to_cell
+from .motion import Limits, lockstep_duration, min_duration, profile
+from .scene import Scene, build_scene
+from .trace import ContactEvent, PhysicsTrace
+
+
+def default_max_steps(shape: tuple[int, int]) -> int:
+    """The grid world's step limit (README "Grid semantics" 7): 256 up to 40x40, TIRL's 386 above."""
+    return 256 if max(shape) <= 40 else 386
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """Settings of the physical execution (SI units: s, m, rad).
+
+    sim_dt: physics timestep; control_dt: controller period (a whole multiple of sim_dt);
+    record_dt: trace sampling period.  v_max/a_max/jerk_max: straight-move limits (m/s, m/s^2, m/s^3);
+    omega_max/alpha_max/angular_jerk_max: in-place turn limits (rad/s, rad/s^2, rad/s^3).
+    gains: tracking feedback.  settle_position/settle_heading: a robot has settled when its position
+    and heading errors to the step's final pose are below these; step_timeout: longest hold after the
+    reference motion before the next decision anyway.  cell_tolerance: largest distance from a cell
+    centre at which a robot still counts as being on that cell.  max_steps: decision-step limit
+    (None: the grid world's, 256 / 386).  allow_reverse: a robot that must go the way it faces away
+    from drives backwards instead of turning 180 degrees (diff-drive AGVs are bidirectional).
+    """
+
+    sim_dt: float = 0.005
+    control_dt: float = 0.01
+    record_dt: float = 1.0 / 30.0
+    v_max: float = 0.5
+    a_max: float = 1.0
+    jerk_max: float = 5.0
+    omega_max: float = 1.5
+    alpha_max: float = 3.0
+    angular_jerk_max: float = 15.0
+    gains: Gains = field(default_factory=Gains)
+    settle_position: float = 0.005
+    settle_heading: float = math.radians(1.0)
+    cell_tolerance: float = 0.05
+    step_timeout: float = 2.0
+    max_steps: int | None = None
+    allow_reverse: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("sim_dt", "control_dt", "record_dt", "settle_position", "settle_heading", "cell_tolerance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InputError(f"executor setting {name} must be a positive number, got {v!r}")
+        ratio = self.control_dt / self.sim_dt
+        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+            raise InputError(
+                f"control_dt {self.control_dt:g} s is not a whole multiple of sim_dt {self.sim_dt:g} s "
+                f"(ratio {ratio:.6g})"
+            )
+        if self.step_timeout < 0:
+            raise InputError(f"step_timeout must be >= 0, got {self.step_timeout!r}")
+        if self.max_steps is not None and self.max_steps < 0:
+            raise InputError(f"max_steps must be >= 0, got {self.max_steps!r}")
+        try:
+            self.linear_limits()
+            self.angular_limits()
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control period."""
+        return int(round(self.control_dt / self.sim_dt))
+
+    def linear_limits(self) -> Limits:
+        return Limits(self.v_max, self.a_max, self.jerk_max)
+
+    def angular_limits(self) -> Limits:
+        return Limits(self.omega_max, self.alpha_max, self.angular_jerk_max)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+class Executor:
+    """Runs one scenario's robots in MuJoCo; every ``run_*`` call starts from the scenario's start cells."""
+
+    def __init__(self, scenario: Scenario, config: ExecutorConfig | None = None, agv: AgvParams | None = None):
+        self.scenario = scenario
+        self.config = config or ExecutorConfig()
+        cfg = self.config
+        agv = agv or AgvParams()
+        if cfg.v_max > agv.max_speed():
+            raise InputError(f"v_max {cfg.v_max:g} m/s exceeds what the AGV's wheels allow ({agv.max_speed():g} m/s)")
+        self.scene: Scene = build_scene(scenario, agv, sim_dt=cfg.sim_dt)
+        self.agv = agv
+        self.model: mujoco.MjModel = self.scene.model
+        self.data: mujoco.MjData = self.scene.data
+        sc = self.scene
+        N = sc.num_robots
+        self._qidx = sc.qpos_adr[:, None] + np.arange(7)  # [N, 7] free-joint qpos (x y z qw qx qy qz)
+        self._act = np.stack([sc.act_left, sc.act_right], axis=1)  # [N, 2]
+        # geoms whose contacts matter: robot chassis boxes (the only robot geoms that touch robots/obstacles)
+        self._watch = np.zeros(self.model.ngeom, dtype=bool)
+        self._watch[sc.body_geom] = True
+        self._N = N
+        self._xml: str | None = None
+
+    # ------------------------------------------------------------------ public
+    @property
+    def model_xml(self) -> str:
+        if self._xml is None:
+            self._xml = self.scene.xml
+        return self._xml
+
+    def run_policy(self, policy, seed: int = 0, max_steps: int | None = None, progress: bool = False) -> PhysicsTrace:
+        """Closed loop with a PolicyLike (``border``, ``act(obs, rng)``); rng = np.random.default_rng(seed)."""
+        sc = self.scenario
+        limit = self._limit(max_steps)
+        rng = np.random.default_rng(seed)
+        observer = BatchObserver(getattr(policy, "border", "wall"))
+        observer.reset(sc.obstacles[None], sc.goals[None])
+        self._reset(progress, limit)
+        cells = self._localise()
+        prev = np.zeros(self._N, dtype=np.int64)
+        history, actions = [cells], []
+        done = bool(np.all(cells == sc.goals))
+        while not done and len(actions) < limit and not self._failure:
+            obs = make_observation(observer, cells[None], prev[None]).flat()
+            a = np.asarray(policy.act(obs, rng)).reshape(-1)
+            if a.shape != (self._N,) or not np.issubdtype(a.dtype, np.integer):
+                raise InputError(
+                    f"policy returned actions of shape {a.shape} and dtype {a.dtype}, expected int[{self._N}]"
+                )
+            a = a.astype(np.int64)
+            if np.any((a < 0) | (a >= NUM_ACTIONS)):
+                bad = int(np.flatnonzero((a < 0) | (a >= NUM_ACTIONS))[0])
+                raise InputError(f"policy returned action {a[bad]} for agent {bad} (valid: 0..{NUM_ACTIONS - 1})")
+            target = step_batch(sc.obstacles[None], cells[None], sc.goals[None], a[None]).positions[0]
+            self._execute_step(cells, target)
+            cells = self._localise()
+            history.append(cells)
+            actions.append(a)
+            prev = a
+            done = bool(np.all(cells == sc.goals))
+        plan = Plan(np.array(history), np.array(actions, dtype=np.int64).reshape(-1, self._N), type(policy).__name__)
+        info = {"seed": int(seed), "max_steps": int(limit), "policy": type(policy).__name__}
+        return self._finish(plan, "policy", info)
+
+    def run_plan(self, plan: Plan, progress: bool = False) -> PhysicsTrace:
+        """Execute ``plan`` (from its first cells, which must be the scenario's starts) the same way."""
+        self._check_plan(plan)
+        self._reset(progress, plan.horizon)
+        cells = self._localise()
+        history, actions = [cells], []
+        for t in range(plan.horizon):
+            if self._failure:
+                break
+            off = np.flatnonzero(np.any(cells != plan.positions[t], axis=-1))
+            if len(off):
+                i = int(off[0])
+                self._failure = (
+                    f"step {t}: robot {i} is on cell {tuple(cells[i].tolist())}, "
+                    f"the plan has it on {tuple(plan.positions[t, i].tolist())}"
+                )
+                break
+            self._execute_step(cells, plan.positions[t + 1])
+            cells = self._localise()
+            history.append(cells)
+            actions.append(plan.actions[t])
+        executed = Plan(
+            np.array(history), np.array(actions, dtype=np.int64).reshape(-1, self._N), plan.solver, plan.info
+        )
+        return self._finish(executed, "plan", {"solver": plan.solver, "horizon": plan.horizon})
+
+    # ------------------------------------------------------------------ setup
+    def _limit(self, max_steps: int | None) -> int:
+        if max_steps is not None:
+            return int(max_steps)
+        if self.config.max_steps is not None:
+            return int(self.config.max_steps)
+        return default_max_steps(self.scenario.shape)
+
+    def _check_plan(self, plan: Plan) -> None:
+        sc = self.scenario
+        if plan.num_agents != sc.num_agents:
+            raise InputError(f"the plan has {plan.num_agents} agents, the scenario {sc.num_agents}")
+        start = np.flatnonzero(np.any(plan.positions[0] != sc.starts, axis=-1))
+        if len(start):
+            i = int(start[0])
+            raise InputError(
+                f"plan agent {i} starts on {tuple(plan.positions[0, i].tolist())}, "
+                f"the scenario on {tuple(sc.starts[i].tolist())}"
+            )
+        jumps = np.argwhere(action_between(plan.positions[:-1], plan.positions[1:]) < 0)
+        if len(jumps):
+            t, i = (int(v) for v in jumps[0])
+            raise InputError(
+                f"plan step {t}: agent {i} jumps from {tuple(plan.positions[t, i].tolist())} "
+                f"to {tuple(plan.positions[t + 1, i].tolist())} (not a 4-neighbour move)"
+            )
+        H, W = sc.shape
+        r, c = plan.positions[..., 0], plan.positions[..., 1]
+        outside = np.argwhere((r < 0) | (r >= H) | (c < 0) | (c >= W))
+        if len(outside):
+            t, i = (int(v) for v in outside[0])
+            raise InputError(
+                f"plan step {t}: agent {i} is outside the {H}x{W} map at {tuple(plan.positions[t, i].tolist())}"
+            )
+
+    def _reset(self, progress: bool, total: int) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
+        N = self._N
+        self._yaw = np.zeros(N)  # nominal heading of each robot (the scene places them facing +x)
+        self._failure = ""
+        self._step = 0
+        self._next_record = 0.0
+        self._rec = {k: [] for k in ("time", "step", "pose", "ref_pose", "qpos", "clearance", "track_error")}
+        self._step_start: list[float] = []
+        self._settle: list[float] = []
+        self._events: list[ContactEvent] = []
+        self._active: dict[tuple, dict] = {}
+        xy = cell_to_world(self.scenario.starts, self.scenario.shape, self.scenario.cell_size)
+        self._ref_now = np.concatenate([xy, self._yaw[:, None]], axis=1)  # [N, 3]
+        self._record()
+        self._bar = None
+        if progress:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, unit="step", desc=f"physics {self.scenario.name}", leave=False)
+
+    # ------------------------------------------------------------------ sensing
+    def _pose(self) -> np.ndarray:
+        """Measured poses float[N, 3] (x, y, yaw)."""
+        q = self.data.qpos[self._qidx]  # [N, 7]
+        return np.concatenate([q[:, :2], yaw_from_quat(q[:, 3:7])[:, None]], axis=1)
+
+    def _localise(self) -> np.ndarray:
+        """Cells int[N, 2] of the robots; sets the failure when one is off its cell centre."""
+        sc = self.scenario
+        cells, err = world_to_cell(self._pose()[:, :2], sc.shape, sc.cell_size)
+        bad = np.flatnonzero(err > self.config.cell_tolerance)
+        if len(bad) and not self._failure:
+            i = int(bad[0])
+            self._failure = (
+                f"decision step {self._step}: robot {i} is {err[i]:.3f} m from the centre of cell "
+                f"{tuple(cells[i].tolist())} (tolerance {self.config.cell_tolerance:g} m)"
+            )
+        return cells
+
+    # ------------------------------------------------------------------ motion
+    def _execute_step(self, cells: np.ndarray, target: np.ndarray) -> None:
+        cfg, sc = self.config, self.scenario
+        self._step_start.append(float(self.data.time))
+        a = action_between(cells, target)  # [N], 0 for stayers
+        movers = a > 0
+        xy0 = cell_to_world(cells, sc.shape, sc.cell_size)  # [N, 2]
+        xy1 = cell_to_world(target, sc.shape, sc.cell_size)
+        yaw0 = self._yaw.copy()
+        heading = np.where(movers, ACTION_HEADING[np.where(movers, a, 1)], yaw0)
+        delta = np.where(movers, wrap_angle(heading - yaw0), 0.0)  # {0, +-pi/2, -pi}
+        direction = np.ones(self._N)
+        if cfg.allow_reverse:
+            back = movers & (np.abs(delta) > 0.75 * np.pi)
+            delta[back] = 0.0
+            direction[back] = -1.0
+        delta = np.round(delta / (np.pi / 2)) * (np.pi / 2)  # exact multiples: few distinct cached profiles
+        dt = cfg.sim_dt
+        if np.any(delta != 0):
+            lim = cfg.angular_limits()
+            D = lockstep_duration(delta, lim)
+            J = int(np.ceil(D / dt - 1e-9)) + 1
+            yaw_off = np.zeros((J, self._N))
+            omega = np.zeros((J, self._N))
+            for mag in np.unique(np.abs(delta[delta != 0])):
+                p = profile(float(mag), lim, D, dt)
+                cols = np.flatnonzero(np.abs(delta) == mag)
+                sign = np.sign(delta[cols])
+                yaw_off[:, cols] = p.pos[:, None] * sign
+                omega[:, cols] = p.vel[:, None] * sign
+            ref = np.empty((J, self._N, 3))
+            ref[:, :, :2] = xy0
+            ref[:, :, 2] = yaw0 + yaw_off
+            vel = np.zeros((J, self._N, 2))
+            vel[:, :, 1] = omega
+            self._track(ref, vel)
+            yaw0 = yaw0 + delta
+        if movers.any():
+            lim = cfg.linear_limits()
+            p = profile(sc.cell_size, lim, min_duration(sc.cell_size, lim), dt)
+            u = (xy1 - xy0) / sc.cell_size  # [N, 2], zero for stayers
+            ref = np.empty((p.num_samples, self._N, 3))
+            ref[:, :, :2] = xy0 + u * p.pos[:, None, None]
+            ref[:, :, 2] = yaw0
+            vel = np.zeros((p.num_samples, self._N, 2))
+            vel[:, :, 0] = p.vel[:, None] * (direction * movers)
+            self._track(ref, vel)
+        self._yaw = wrap_angle(yaw0)
+        self._hold(np.concatenate([xy1, self._yaw[:, None]], axis=1))
+        self._step += 1
+        if self._bar is not None:
+            self._bar.update(1)
+            self._bar.set_postfix(sim=f"{self.data.time:.1f}s", refresh=False)
+
+    def _track(self, ref: np.ndarray, vel: np.ndarray) -> None:
+        """Follow references float[J, N, 3] / velocities float[J, N, 2] sampled every sim_dt."""
+        sub = self.config.substeps
+        steps = ref.shape[0] - 1
+        pad = (-steps) % sub  # hold the final (rest) sample to finish the last control period
+        if pad:
+            ref = np.concatenate([ref, np.repeat(ref[-1:], pad, axis=0)])
+            vel = np.concatenate([vel, np.zeros((pad,) + vel.shape[1:])])
+        for j in range(0, ref.shape[0] - 1, sub):
+            self._command(ref[j], vel[j])
+            for s in range(1, sub + 1):
+                self._physics_step(ref[j + s])
+
+    def _hold(self, final: np.ndarray) -> None:
+        """Hold the step's final poses until every robot has settled or the step timeout; logs the settle time."""
+        cfg = self.config
+        zero = np.zeros((self._N, 2))
+        t0 = float(self.data.time)
+        while True:
+            ex, ey, eth = tracking_errors(self._pose(), final)
+            elapsed = float(self.data.time) - t0
+            if (np.hypot(ex, ey).max() < cfg.settle_position and np.abs(eth).max() < cfg.settle_heading) or (
+                elapsed >= cfg.step_timeout - 1e-9
+            ):
+                break
+            self._command(final, zero)
+            for _ in range(cfg.substeps):
+                self._physics_step(final)
+        self._settle.append(elapsed)
+
+    def _command(self, ref: np.ndarray, vel: np.ndarray) -> None:
+        agv = self.agv
+        cmd = body_command(self._pose(), ref, vel, self.config.gains)  # [N, 2]
+        self.data.ctrl[self._act] = wheel_speeds(cmd, agv.wheel_radius, agv.track, agv.max_wheel_speed)
+
+    def _physics_step(self, ref_now: np.ndarray) -> None:
+        m, d = self.model, self.data
+        mujoco.mj_step(m, d)
+        # fast path: no chassis box in any contact (wheels/casters on the floor only)
+        if d.ncon and self._watch[d.contact.geom].any():
+            self._scan_contacts()
+        elif self._active:
+            self._close_contacts(set())
+        if d.time >= self._next_record - 1e-9:
+            self._ref_now = ref_now
+            self._record()
+
+    # ------------------------------------------------------------------ logging
+    def _record(self) -> None:
+        d, r = self.data, self._rec
+        pose = self._pose()
+        r["time"].append(float(d.time))
+        r["step"].append(self._step)
+        r["pose"].append(pose)
+        r["ref_pose"].append(self._ref_now.copy())
+        r["qpos"].append(d.qpos.copy())
+        r["clearance"].append(min_clearance(pose, self.agv.half_length, self.agv.half_width)[0])
+        r["track_error"].append(np.linalg.norm(pose[:, :2] - self._ref_now[:, :2], axis=1))
+        self._next_record += self.config.record_dt
+
+    def _scan_contacts(self) -> None:
+        sc, d = self.scene, self.data
+        n = d.ncon
+        con = d.contact
+        geom = np.asarray(con.geom[:n])
+        dist = np.asarray(con.dist[:n])
+        pos = np.asarray(con.pos[:n])
+        ra, rb = sc.geom_robot[geom[:, 0]], sc.geom_robot[geom[:, 1]]
+        oa, ob = sc.geom_rect[geom[:, 0]], sc.geom_rect[geom[:, 1]]
+        not_floor = (geom[:, 0] != sc.floor_geom) & (geom[:, 1] != sc.floor_geom)
+        rr = (ra >= 0) & (rb >= 0) & (ra != rb) & not_floor
+        ro = (((ra >= 0) & (ob >= 0)) | ((rb >= 0) & (oa >= 0))) & not_floor
+        seen: set[tuple] = set()
+        for k in np.flatnonzero(rr | ro):
+            if rr[k]:
+                i, j = sorted((int(ra[k]), int(rb[k])))
+                key = ("robot-robot", i, j)
+            else:
+                i, g = (int(ra[k]), int(geom[k, 1])) if ra[k] >= 0 else (int(rb[k]), int(geom[k, 0]))
+                key = ("robot-obstacle", i, g)
+            depth = max(0.0, -float(dist[k]))
+            seen.add(key)
+            ev = self._active.get(key)
+            if ev is None:
+                if key[0] == "robot-robot":
+                    other = sc.robot_body_name(key[2])
+                else:
+                    r_, c_ = sc.obstacle_cell(key[2], pos[k])
+                    other = f"obstacle({r_},{c_})"
+                ev = {
+                    "time": float(d.time),
+                    "step": self._step,
+                    "kind": key[0],
+                    "body_a": sc.robot_body_name(key[1]),
+                    "body_b": other,
+                    "depth": -1.0,
+                    "position": (0.0, 0.0, 0.0),
+                }
+                self._active[key] = ev
+            if depth > ev["depth"]:
+                ev["depth"] = depth
+                ev["position"] = tuple(float(v) for v in pos[k])
+            ev["last"] = float(d.time)
+        self._close_contacts(seen)
+
+    def _close_contacts(self, keep: set) -> None:
+        for key in [k for k in self._active if k not in keep]:
+            ev = self._active.pop(key)
+            last = ev.pop("last")
+            self._events.append(ContactEvent(**ev, duration=last - ev["time"] + self.config.sim_dt))
+
+    def _finish(self, plan: Plan, mode: str, info: dict) -> PhysicsTrace:
+        self._close_contacts(set())
+        if self._bar is not None:
+            self._bar.close()
+        r = self._rec
+        sc = self.scenario
+        N = self._N
+        unsettled = [t for t, s in enumerate(self._settle) if s >= self.config.step_timeout - 1e-9]
+        info = {
+            **info,
+            "config": self.config.to_dict(),
+            "agv": self.agv.xml,
+            "unsettled_steps": unsettled,
+            "sim_time": float(self.data.time),
+        }
+        success = not self._failure and bool(np.all(plan.positions[-1] == sc.goals))
+        return PhysicsTrace(
+            scenario=sc,
+            robot_names=self.scene.robot_names,
+            sim_dt=self.config.sim_dt,
+            control_dt=self.config.control_dt,
+            record_dt=self.config.record_dt,
+            time=np.array(r["time"]),
+            step=np.array(r["step"], dtype=np.int64),
+            pose=np.array(r["pose"]).reshape(-1, N, 3),
+            ref_pose=np.array(r["ref_pose"]).reshape(-1, N, 3),
+            qpos=np.array(r["qpos"]).reshape(-1, self.model.nq),
+            clearance=np.array(r["clearance"]),
+            track_error=np.array(r["track_error"]).reshape(-1, N),
+            contacts=tuple(sorted(self._events, key=lambda e: (e.time, e.body_a, e.body_b))),
+            plan=plan,
+            step_start=np.array(self._step_start),
+            settle_time=np.array(self._settle),
+            success=success,
+            model_xml=self.model_xml,
+            failure=self._failure,
+            mode=mode,
+            info=info,
+        )
+
+
+__all__ = ["ExecutorConfig", "Executor", "default_max_steps", "consts"]

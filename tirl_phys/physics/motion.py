@@ -1,0 +1,107 @@
+"""Jerk-limited reference profiles from ruckig (community edition, offline API only).
+
+Every motion of the executor is rest-to-rest along one coordinate: a straight one-cell move
+(distance = cell size) or an in-place turn (a multiple of pi/2).  One :class:`Profile` per
+(distance, limits, minimum duration) is computed with ``Ruckig(1).calculate`` (no control period
+and no waypoints, so never the cloud mode) and sampled once on the physics time grid; all robots
+of one decision step then share these samples, which is what keeps them in lockstep (a follower
+moves with exactly its leader's profile, so their spacing is constant).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from ruckig import InputParameter, Result, Ruckig, Trajectory
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Kinematic limits of one coordinate: max |velocity|, |acceleration|, |jerk| (units of the coordinate per s^k)."""
+
+    velocity: float
+    acceleration: float
+    jerk: float
+
+    def __post_init__(self) -> None:
+        for name in ("velocity", "acceleration", "jerk"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"motion limit {name} must be positive, got {v!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class Profile:
+    """A rest-to-rest profile sampled every ``dt``: pos/vel/acc float[J] at t = 0, dt, ..., (J-1) dt.
+
+    The last sample is at or after ``duration`` and equals the target (at rest).
+    """
+
+    distance: float
+    duration: float
+    dt: float
+    pos: np.ndarray
+    vel: np.ndarray
+    acc: np.ndarray
+
+    @property
+    def num_samples(self) -> int:
+        return len(self.pos)
+
+
+def ruckig_trajectory(distance: float, limits: Limits, minimum_duration: float = 0.0) -> Trajectory:
+    """The time-optimal (or stretched to ``minimum_duration``) rest-to-rest trajectory over ``distance``."""
+    inp = InputParameter(1)
+    inp.current_position = [0.0]
+    inp.current_velocity = [0.0]
+    inp.current_acceleration = [0.0]
+    inp.target_position = [float(distance)]
+    inp.target_velocity = [0.0]
+    inp.target_acceleration = [0.0]
+    inp.max_velocity = [limits.velocity]
+    inp.max_acceleration = [limits.acceleration]
+    inp.max_jerk = [limits.jerk]
+    if minimum_duration > 0:
+        inp.minimum_duration = float(minimum_duration)
+    traj = Trajectory(1)
+    result = Ruckig(1).calculate(inp, traj)  # offline: no dt, no waypoints -> local computation only
+    if result != Result.Working:
+        raise ValueError(f"ruckig could not plan a move of {distance} with {limits}: {result}")
+    return traj
+
+
+def min_duration(distance: float, limits: Limits) -> float:
+    """Time-optimal duration of a rest-to-rest move over ``distance`` (s); 0 for no move."""
+    if distance == 0:
+        return 0.0
+    return _min_duration(abs(float(distance)), limits)
+
+
+@lru_cache(maxsize=256)
+def _min_duration(distance: float, limits: Limits) -> float:
+    return float(ruckig_trajectory(distance, limits).duration)
+
+
+@lru_cache(maxsize=256)
+def profile(distance: float, limits: Limits, duration: float, dt: float) -> Profile:
+    """``distance`` covered in exactly ``duration`` (>= the minimum), sampled every ``dt`` (cached)."""
+    J = int(np.ceil(duration / dt - 1e-9)) + 1
+    t = np.arange(J) * dt
+    if distance == 0:
+        z = np.zeros(J)
+        return Profile(0.0, float(duration), dt, z, z, z)
+    traj = ruckig_trajectory(distance, limits, minimum_duration=duration)
+    samples = np.array([np.concatenate(traj.at_time(min(tk, traj.duration))) for tk in t])  # [J, 3]
+    pos, vel, acc = samples.T
+    pos[-1], vel[-1], acc[-1] = distance, 0.0, 0.0  # exact target at rest (sampling may end at duration exactly)
+    for a in (pos, vel, acc):
+        a.setflags(write=False)
+    return Profile(float(distance), float(traj.duration), dt, pos, vel, acc)
+
+
+def lockstep_duration(distances: np.ndarray, limits: Limits) -> float:
+    """The shared duration of a phase: the slowest of the distinct moves (robots that do not move: 0)."""
+    d = np.unique(np.abs(np.asarray(distances, dtype=np.float64)))
+    return max((min_duration(float(x), limits) for x in d if x > 0), default=0.0)

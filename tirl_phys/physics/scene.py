@@ -1,0 +1,320 @@
+"""Scenario -> MuJoCo scene, built with ``mujoco.MjSpec``.
+
+Contents: a floor plane (contacts with wheels and casters only) with the cell grid drawn on it as thin
+visual line boxes exactly on the cell borders; obstacles as collision boxes (cells merged into
+maximal row runs, then runs stacked over identical column spans, so an 80x80 map compiles to a few
+hundred boxes instead of ~1900; each box's name gives its cell range); a wall around the map (the
+physical border, as in the observations' default ``border="wall"``); one flat, non-colliding goal
+disc per robot in its colour; N AGVs attached from ``assets/agv/agv.xml`` with prefixes "agv{i}/",
+placed on their start cells facing +x (yaw 0).  All ids the executor and audit need are resolved
+once here, so the control loop never looks up a name.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ..scenario import Scenario
+from . import consts
+from .agv import AgvParams
+from .frames import cell_to_world
+
+#: RGBA per robot index (cycled): the body deck and the goal marker use it; videos and recordings too
+ROBOT_COLORS = np.array(
+    [
+        [0.90, 0.20, 0.20, 1.0],
+        [0.20, 0.50, 0.90, 1.0],
+        [0.20, 0.75, 0.30, 1.0],
+        [0.95, 0.65, 0.10, 1.0],
+        [0.60, 0.30, 0.80, 1.0],
+        [0.10, 0.75, 0.75, 1.0],
+        [0.85, 0.40, 0.65, 1.0],
+        [0.55, 0.55, 0.20, 1.0],
+        [0.95, 0.45, 0.30, 1.0],
+        [0.30, 0.30, 0.65, 1.0],
+        [0.50, 0.80, 0.55, 1.0],
+        [0.65, 0.45, 0.25, 1.0],
+    ]
+)
+OBSTACLE_HEIGHT = 0.3  # m: taller than the AGV (0.13 m + lidar), low enough to see over in a video
+OBSTACLE_RGBA = (0.35, 0.37, 0.42, 1.0)
+FLOOR_RGBA = (0.86, 0.86, 0.84, 1.0)
+LINE_RGBA = (0.55, 0.55, 0.55, 1.0)
+LINE_WIDTH = 0.008  # m (visual only)
+TILE = 8  # cells per side of one static obstacle body
+
+
+def robot_color(i: int) -> np.ndarray:
+    return ROBOT_COLORS[i % len(ROBOT_COLORS)]
+
+
+def obstacle_rectangles(obstacles: np.ndarray) -> np.ndarray:
+    """Cover obstacle cells with disjoint rectangles int[M, 4] = (row0, row1, col0, col1), inclusive.
+
+    Row runs first, then a run is stacked onto the rectangle above it when the column span matches.
+    """
+    obstacles = np.asarray(obstacles, dtype=bool)
+    H, W = obstacles.shape
+    padded = np.zeros((H, W + 2), dtype=np.int8)
+    padded[:, 1:-1] = obstacles
+    edges = np.diff(padded, axis=1)  # +1 where a run starts, -1 one past where it ends
+    rects: list[list[int]] = []
+    open_by_span: dict[tuple[int, int], int] = {}  # (c0, c1) -> index of the rectangle ending on the previous row
+    for r in range(H):
+        starts = np.flatnonzero(edges[r] == 1)
+        ends = np.flatnonzero(edges[r] == -1) - 1
+        now: dict[tuple[int, int], int] = {}
+        for c0, c1 in zip(starts.tolist(), ends.tolist()):
+            k = open_by_span.get((c0, c1))
+            if k is not None and rects[k][1] == r - 1:
+                rects[k][1] = r
+            else:
+                k = len(rects)
+                rects.append([r, r, c0, c1])
+            now[(c0, c1)] = k
+        open_by_span = now
+    return np.array(rects, dtype=np.int64).reshape(-1, 4)
+
+
+@dataclass(eq=False)
+class Scene:
+    """A compiled scene and the ids resolved from it.
+
+    Per robot i (arrays of length N): ``qpos_adr`` / ``qvel_adr`` of its free joint, ``body`` (base
+    body id), ``body_geom`` (footprint box geom id), ``act_left`` / ``act_right`` (wheel actuators).
+    Per geom: ``geom_robot`` int[ngeom] (robot index or -1) and ``geom_rect`` int[ngeom] (row of
+    ``rects`` for obstacle and wall boxes, else -1).  ``rects`` int[M, 4] (row0, row1, col0, col1,
+    inclusive; walls lie just outside the map).  ``xml``: the scene as MJCF (re-loadable).
+    """
+
+    scenario: Scenario
+    agv: AgvParams
+    spec: mujoco.MjSpec
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    robot_names: tuple[str, ...]
+    qpos_adr: np.ndarray
+    qvel_adr: np.ndarray
+    body: np.ndarray
+    body_geom: np.ndarray
+    act_left: np.ndarray
+    act_right: np.ndarray
+    geom_robot: np.ndarray
+    geom_rect: np.ndarray
+    rects: np.ndarray
+    floor_geom: int
+
+    @property
+    def num_robots(self) -> int:
+        return len(self.robot_names)
+
+    @property
+    def xml(self) -> str:
+        return self.spec.to_xml()
+
+    def robot_body_name(self, i: int) -> str:
+        """Audit name of robot i's body: 'agv3/base'."""
+        return f"{self.robot_names[i]}/{consts.BASE_BODY}"
+
+    def obstacle_cell(self, geom: int, xy: np.ndarray) -> tuple[int, int]:
+        """The obstacle cell of box ``geom`` nearest to world point ``xy`` (x, y)."""
+        r0, r1, c0, c1 = self.rects[self.geom_rect[geom]]
+        H = self.scenario.shape[0]
+        c = self.scenario.cell_size
+        col = int(np.clip(np.floor(xy[0] / c), c0, c1))
+        row = int(np.clip(H - 1 - np.floor(xy[1] / c), r0, r1))
+        return row, col
+
+
+def _box(body, name: str, center_xy, half_xy, height: float, rgba, group: int, contype: int, conaffinity: int):
+    return body.add_geom(
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=[float(center_xy[0]), float(center_xy[1]), height / 2],
+        size=[float(half_xy[0]), float(half_xy[1]), height / 2],
+        rgba=list(rgba),
+        group=group,
+        contype=contype,
+        conaffinity=conaffinity,
+    )
+
+
+def build_scene(scenario: Scenario, agv: AgvParams | None = None, sim_dt: float = 0.005) -> Scene:
+    """The MuJoCo scene of ``scenario`` with one ``agv`` per robot (InputError when the AGV does not fit a cell).
+
+    ``sim_dt`` is the physics timestep written into the model (the executor passes its setting).
+    """
+    agv = agv or AgvParams()
+    agv.check_fits(scenario.cell_size)
+    H, W = scenario.shape
+    c = scenario.cell_size
+    spec = mujoco.MjSpec()
+    spec.modelname = f"tirl_phys {scenario.name}"
+    spec.compiler.degree = False
+    spec.option.timestep = float(sim_dt)
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    # visual quality settings that keep CPU (llvmpipe) rendering at interactive rates
+    spec.visual.quality.offsamples = 0
+    spec.visual.quality.shadowsize = 1024
+    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
+    spec.visual.headlight.diffuse = [0.55, 0.55, 0.55]
+    spec.visual.headlight.specular = [0.0, 0.0, 0.0]
+    spec.stat.center = [W * c / 2, H * c / 2, 0.0]
+    spec.stat.extent = float(max(H, W) * c)
+    world = spec.worldbody
+
+    # floor: only wheels and casters touch it (FLOOR_BIT); margin of one cell around the map
+    floor = world.add_geom(
+        name=consts.FLOOR_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        pos=[W * c / 2, H * c / 2, 0.0],
+        size=[W * c / 2 + 2 * c, H * c / 2 + 2 * c, 0.05],
+        rgba=list(FLOOR_RGBA),
+        contype=0,
+        # BODY_BIT too: a robot knocked over lands on its chassis instead of falling through the floor
+        conaffinity=consts.FLOOR_BIT | consts.BODY_BIT,
+        group=consts.GROUP_SCENE,
+    )
+    del floor
+    world.add_light(
+        name="sun",
+        pos=[W * c / 2, H * c / 2, 10.0],
+        dir=[0.3, 0.2, -1.0],
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        castshadow=False,
+    )
+    fovy = 45.0
+    cam_h = 0.55 * max(H, W) * c / np.tan(np.radians(fovy / 2)) + OBSTACLE_HEIGHT
+    world.add_camera(name="overview", pos=[W * c / 2, H * c / 2, cam_h], fovy=fovy)
+
+    # Bodies whose geoms never collide (all bits 0) are skipped by MuJoCo's body-level broadphase, so
+    # decorations live in their own static body rather than in the world body next to the floor.
+    deco = world.add_body(name="decorations")
+    # grid lines on the cell borders (visual; thin boxes 1 mm above the floor)
+    line_h = 0.001
+    for k in range(H + 1):
+        y = k * c
+        _box(
+            deco,
+            f"{consts.GRID_LINE_PREFIX}h{k}",
+            (W * c / 2, y),
+            (W * c / 2, LINE_WIDTH / 2),
+            2 * line_h,
+            LINE_RGBA,
+            consts.GROUP_SCENE,
+            0,
+            0,
+        )
+    for k in range(W + 1):
+        x = k * c
+        _box(
+            deco,
+            f"{consts.GRID_LINE_PREFIX}v{k}",
+            (x, H * c / 2),
+            (LINE_WIDTH / 2, H * c / 2),
+            2 * line_h,
+            LINE_RGBA,
+            consts.GROUP_SCENE,
+            0,
+            0,
+        )
+
+    # obstacles and the border wall: collision boxes robots' bodies hit (BODY_BIT)
+    rects = obstacle_rectangles(scenario.obstacles)
+    walls = np.array([[-1, -1, -1, W], [H, H, -1, W], [0, H - 1, -1, -1], [0, H - 1, W, W]], dtype=np.int64)
+    all_rects = np.concatenate([rects, walls])
+    # Obstacles are spread over static "tile" bodies of TILE x TILE cells: the broadphase then pairs a
+    # robot only with the tiles near it, where one world body holding every box would be tested by
+    # every robot body (measured: collision time 640 -> see bench_physics.py, 80x80 with 64 robots).
+    tiles: dict[tuple[int, int], object] = {}
+    rect_geoms = []
+    for k, (r0, r1, c0, c1) in enumerate(all_rects.tolist()):
+        key = ((r0 + r1) // 2 // TILE, (c0 + c1) // 2 // TILE)
+        if key not in tiles:
+            tiles[key] = world.add_body(name=f"{consts.OBSTACLE_PREFIX}tile{key[0]}_{key[1]}")
+        lo = cell_to_world(np.array([r1, c0]), (H, W), c) - c / 2  # bottom-left corner (x, y)
+        hi = cell_to_world(np.array([r0, c1]), (H, W), c) + c / 2
+        kind = "wall" if k >= len(rects) else "box"
+        name = f"{consts.OBSTACLE_PREFIX}{kind}{k}_r{r0}-{r1}_c{c0}-{c1}"
+        g = _box(
+            tiles[key],
+            name,
+            (lo + hi) / 2,
+            (hi - lo) / 2,
+            OBSTACLE_HEIGHT,
+            OBSTACLE_RGBA,
+            consts.GROUP_SCENE,
+            0,
+            consts.BODY_BIT,
+        )
+        rect_geoms.append(g)
+
+    # goal markers: flat discs in the robot's colour, never in contact
+    goals_xy = cell_to_world(scenario.goals, (H, W), c)
+    for i, (x, y) in enumerate(goals_xy):
+        rgba = robot_color(i).copy()
+        rgba[3] = 0.55
+        deco.add_geom(
+            name=f"{consts.GOAL_PREFIX}{i}",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            pos=[float(x), float(y), 0.002],
+            size=[0.3 * c, 0.001, 0],
+            rgba=list(rgba),
+            contype=0,
+            conaffinity=0,
+            group=consts.GROUP_MARKERS,
+        )
+
+    # robots: the asset attached once per robot (a copy each: a spec can be attached by reference once)
+    robot_spec = mujoco.MjSpec.from_file(agv.xml)
+    starts_xy = cell_to_world(scenario.starts, (H, W), c)
+    names = []
+    for i, (x, y) in enumerate(starts_xy):
+        prefix = consts.ROBOT_PREFIX.format(i)
+        frame = world.add_frame(pos=[float(x), float(y), 0.0])
+        spec.attach(robot_spec.copy(), prefix=prefix, frame=frame)
+        for gname in consts.COLOURED_GEOMS:
+            spec.geom(prefix + gname).rgba = list(robot_color(i))
+        names.append(prefix.rstrip("/"))
+
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+
+    def gid(name: str) -> int:
+        return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+
+    N = scenario.num_agents
+    root = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{n}/{consts.ROOT_JOINT}") for n in names]
+    body = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{n}/{consts.BASE_BODY}") for n in names])
+    geom_robot = np.full(model.ngeom, -1, dtype=np.int64)
+    # every geom in a robot's subtree belongs to that robot
+    root_of_body = model.body_rootid
+    body_to_robot = np.full(model.nbody, -1, dtype=np.int64)
+    body_to_robot[body] = np.arange(N)
+    geom_robot[:] = body_to_robot[root_of_body[model.geom_bodyid]]
+    geom_rect = np.full(model.ngeom, -1, dtype=np.int64)
+    for k, g in enumerate(rect_geoms):
+        geom_rect[gid(g.name)] = k
+    act = lambda n, a: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{n}/{a}")  # noqa: E731
+    return Scene(
+        scenario=scenario,
+        agv=agv,
+        spec=spec,
+        model=model,
+        data=data,
+        robot_names=tuple(names),
+        qpos_adr=model.jnt_qposadr[root].astype(np.int64),
+        qvel_adr=model.jnt_dofadr[root].astype(np.int64),
+        body=body.astype(np.int64),
+        body_geom=np.array([gid(f"{n}/{consts.BODY_GEOM}") for n in names], dtype=np.int64),
+        act_left=np.array([act(n, consts.WHEEL_ACTUATORS[0]) for n in names], dtype=np.int64),
+        act_right=np.array([act(n, consts.WHEEL_ACTUATORS[1]) for n in names], dtype=np.int64),
+        geom_robot=geom_robot,
+        geom_rect=geom_rect,
+        rects=all_rects,
+        floor_geom=gid(consts.FLOOR_GEOM),
+    )
