@@ -27,7 +27,9 @@ import dataclasses
 import hashlib
 import json
 import os
+import re
 import tempfile
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -199,15 +201,7 @@ def read_checkpoint(path: str | os.PathLike) -> Checkpoint:
         raise InputError(f"{src}: is a directory, not a checkpoint file")
     if path.stat().st_size == 0:
         raise InputError(f"{src}: file is empty")
-    try:
-        raw = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for bad files
-        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()] or [type(exc).__name__]
-        # weights_only refusals bury the reason ("Unsupported global ...") mid-message
-        first = next((ln for ln in lines if ln.startswith("WeightsUnpickler error")), lines[0])
-        raise InputError(
-            f"{src}: not a readable tirl_phys policy checkpoint (truncated, corrupted or another format: {first})"
-        ) from None
+    raw = _torch_load(path, src)
     if not isinstance(raw, dict) or raw.get("format") != FORMAT:
         raise InputError(f"{src}: not a tirl_phys policy checkpoint (format tag {FORMAT!r} missing)")
     ver = raw.get("format_version")
@@ -250,6 +244,28 @@ def read_checkpoint(path: str | os.PathLike) -> Checkpoint:
         state_dict=state,
         extra=extra,
     )
+
+
+def _torch_load(path: Path, src: str) -> Any:
+    """torch.load(weights_only=True) with its failure modes turned into one short, specific message."""
+    if not zipfile.is_zipfile(path):
+        with open(path, "rb") as f:
+            head = f.read(4)
+        if head == b"PK\x03\x04":  # a zip that lost its end (central directory): cut off while copying/writing
+            raise InputError(f"{src}: file is truncated (incomplete zip archive)")
+        raise InputError(f"{src}: not a tirl_phys policy checkpoint (not a torch zip archive; wrong file?)")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for bad files
+        text = str(exc)
+        m = re.search(r"Unsupported global: GLOBAL ([\w.]+)", text)
+        if m:  # weights_only refuses arbitrary objects: never unpickle code from a checkpoint
+            raise InputError(
+                f"{src}: holds a non-weight object ({m.group(1)}); refused, not a tirl_phys checkpoint"
+            ) from None
+        lines = [ln.strip() for ln in text.splitlines() if ln.strip()] or [type(exc).__name__]
+        first = lines[0] if len(lines[0]) <= 160 else lines[0][:157] + "..."
+        raise InputError(f"{src}: corrupted, cannot be read ({type(exc).__name__}: {first})") from None
 
 
 def _check_weights(src: str, name: str, config: Any, state: dict[str, torch.Tensor]) -> None:

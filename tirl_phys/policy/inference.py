@@ -6,7 +6,8 @@ leading axes, which are kept), runs the network under ``torch.inference_mode`` a
 actions with its :class:`ActionSelection`.
 
 Speed (see scripts/bench_policy.py): the bool field is converted to float once, straight
-into a reused input buffer (no per-call allocation of the big input); the network's last
+into a reused input buffer (no per-call allocation of the big input); big batches run in
+cache-sized chunks (``INFERENCE_CHUNK``); the network's last
 block computes only the [action] token; attention uses the fused
 ``scaled_dot_product_attention``.  The caller chooses torch's thread count
 (``torch.set_num_threads``); the policy never changes global state.
@@ -25,6 +26,11 @@ from ..rules import NUM_ACTIONS
 from .checkpoint import ObservationSpec, read_checkpoint
 from .networks import QNetwork
 from .selection import ActionSelection, select_actions
+
+# Large batches run in chunks of this many robots: the activations of a chunk (~10 tokens x 256
+# floats each) stay in cache and the allocator reuses their memory, where one 4096-robot pass
+# allocates ~40 MB per layer and pays page faults (measured ~60 vs ~35 us per robot, 1 thread).
+INFERENCE_CHUNK = 512
 
 
 def check_observation(obs: Observation) -> tuple[tuple[int, ...], np.ndarray, np.ndarray, np.ndarray]:
@@ -59,6 +65,7 @@ class Policy:
         self.selection = selection or ActionSelection()
         self.metadata = dict(metadata or {})
         self._rng = np.random.default_rng(self.selection.seed)
+        self.chunk = INFERENCE_CHUNK
         self._field_buf = torch.empty(0, CHANNELS, FOV, FOV)  # grows to the largest batch seen
 
     @classmethod
@@ -100,7 +107,14 @@ class Policy:
             if was_training:
                 self.net.eval()
             try:
-                q = self.net(f, p, x)  # [B, 5]
+                dev = next(self.net.parameters()).device  # a trainer's live network may sit on a GPU
+                if dev.type != "cpu":
+                    q = self.net(f.to(dev), p.to(dev), x.to(dev)).float().cpu()  # [B, 5]
+                else:
+                    q = torch.empty(f.shape[0], NUM_ACTIONS)  # [B, 5]
+                    for i in range(0, f.shape[0], self.chunk):
+                        j = i + self.chunk
+                        q[i:j] = self.net(f[i:j], p[i:j], x[i:j])
             finally:
                 if was_training:
                     self.net.train()

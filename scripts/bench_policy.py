@@ -1,0 +1,131 @@
+"""Policy inference time per agent-step, one thread: torch and onnxruntime, per network, batch 1 / 64 / 4096.
+
+    python scripts/bench_policy.py [--json] [--networks tirl,res2] [--batches 1,64,4096] [--seconds 1.0]
+    python scripts/bench_policy.py --checkpoint policies/tirl.pt      # a trained policy instead of fresh weights
+
+A row times ``policy.act(obs)`` (greedy) end to end: numpy observation in (bool field as the
+grid backend builds it), actions out, so input conversion and action selection are included.
+Each figure is the best of several timed rounds (each round ~``--seconds``/3 of repeated
+calls), which filters out interference from other jobs on a shared machine.
+Targets (issue 6): <= 50 us per agent-step at batch 4096, <= 1 ms per call at batch 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import torch  # noqa: E402
+
+from tirl_phys.observation import Observation  # noqa: E402
+from tirl_phys.policy import OnnxPolicy, Policy, build_network, export_onnx, load, network_names  # noqa: E402
+from tirl_phys.policy.onnx_export import example_observation  # noqa: E402
+
+TARGET_US_4096 = 50.0
+TARGET_MS_1 = 1.0
+
+
+def time_call(fn, seconds: float, rounds: int = 3) -> float:
+    """Best mean seconds per call over ``rounds`` rounds of ~seconds/rounds each."""
+    fn()  # warm-up: allocations, ORT arenas, MKL/oneDNN kernel selection
+    t0 = time.perf_counter()
+    fn()
+    once = max(time.perf_counter() - t0, 1e-6)
+    n = max(1, int(seconds / rounds / once))
+    best = float("inf")
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
+
+
+def subset(obs: Observation, b: int) -> Observation:
+    return Observation(obs.field[:b].copy(), obs.prev_action[:b].copy(), obs.position[:b].copy())
+
+
+def bench_policy(label: str, policy, backend: str, batches: list[int], seconds: float, obs: Observation) -> list[dict]:
+    rows = []
+    for b in batches:
+        o = subset(obs, b)
+        dt = time_call(lambda o=o: policy.act(o), seconds)
+        rows.append(
+            {
+                "network": label,
+                "backend": backend,
+                "batch": b,
+                "ms_per_call": dt * 1e3,
+                "us_per_agent_step": dt / b * 1e6,
+                "agent_steps_per_s": b / dt,
+            }
+        )
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    ap.add_argument("--networks", default=",".join(network_names()), help="comma-separated registry names")
+    ap.add_argument("--checkpoint", action="append", default=[], help="time this checkpoint (repeatable)")
+    ap.add_argument("--batches", default="1,64,4096")
+    ap.add_argument("--seconds", type=float, default=1.5, help="timing budget per row")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--no-onnx", action="store_true", help="skip onnxruntime")
+    args = ap.parse_args()
+
+    torch.set_num_threads(args.threads)
+    batches = [int(b) for b in args.batches.split(",")]
+    obs = example_observation(max(batches), seed=0)
+    policies: list[tuple[str, Policy]] = []
+    for path in args.checkpoint:
+        policies.append((Path(path).stem, load(path)))
+    if not args.checkpoint:
+        for name in args.networks.split(","):
+            policies.append((name, Policy.from_network(build_network(name.strip(), seed=0).eval())))
+
+    rows: list[dict] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, pol in policies:
+            params = pol.net.num_parameters()
+            got = bench_policy(label, pol, "torch", batches, args.seconds, obs)
+            if not args.no_onnx:
+                onnx_path = export_onnx(pol, Path(tmp) / f"{label}.onnx")
+                got += bench_policy(
+                    label, OnnxPolicy(onnx_path, threads=args.threads), "onnxruntime", batches, args.seconds, obs
+                )
+            for r in got:
+                r["parameters"] = params
+            rows += got
+
+    meta = {
+        "machine": f"{platform.machine()} {platform.processor() or ''}".strip() + f", {os.cpu_count()} cores",
+        "threads": args.threads,
+        "torch": torch.__version__,
+    }
+    if args.json:
+        print(json.dumps({"meta": meta, "rows": rows}, indent=1))
+        return
+    print(f"# {meta['machine']}, {args.threads} thread(s), torch {meta['torch']}")
+    print(f"{'network':>8} {'params':>7} {'backend':>11} {'batch':>5} {'ms/call':>9} {'us/agent-step':>13}  target")
+    for r in rows:
+        target = ""
+        if r["batch"] == 4096:
+            target = "ok" if r["us_per_agent_step"] <= TARGET_US_4096 else f"> {TARGET_US_4096:g} us"
+        elif r["batch"] == 1:
+            target = "ok" if r["ms_per_call"] <= TARGET_MS_1 else f"> {TARGET_MS_1:g} ms"
+        print(
+            f"{r['network']:>8} {r['parameters']:>7,} {r['backend']:>11} {r['batch']:>5} "
+            f"{r['ms_per_call']:>9.3f} {r['us_per_agent_step']:>13.1f}  {target}"
+        )
+
+
+if __name__ == "__main__":
+    main()
