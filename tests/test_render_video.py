@@ -160,3 +160,26 @@ def test_trace_from_another_model_is_refused(scene, tmp_path):
     trace = straight_trace(scene, seconds=1.0, rate=10)
     with pytest.raises(ValueError, match="nq"):
         render_video(other.model, trace, tmp_path / "v.mp4", progress=False)
+
+
+def test_trail_simplification_keeps_bends_and_drops_straight_runs():
+    from tirl_phys.physics.render import simplify_polyline
+
+    # an L: 0.5 m along +x, then 0.5 m along +y, sampled every 5 cm, with 1 mm of noise
+    rng = np.random.default_rng(0)
+    leg = np.linspace(0, 0.5, 11)
+    pts = np.concatenate([np.stack([leg, 0 * leg], 1), np.stack([0 * leg[1:] + 0.5, leg[1:]], 1)])
+    pts = pts + rng.uniform(-0.001, 0.001, pts.shape)
+    keep = simplify_polyline(pts, tol=0.01)
+    assert keep.tolist() == [0, 10, 20]
+    # a reversal along one line is a bend too (the trail must not skip the far end)
+    there_and_back = np.stack([np.concatenate([leg, leg[::-1][1:]]), np.zeros(21)], 1)
+    assert simplify_polyline(there_and_back, tol=0.01).tolist() == [0, 10, 20]
+    # property: every dropped point lies within tol of its kept segment
+    walk = np.cumsum(rng.normal(size=(200, 2)) * 0.05, axis=0)
+    keep = simplify_polyline(walk, tol=0.02)
+    for a, b in zip(keep[:-1], keep[1:]):
+        chord = walk[b] - walk[a]
+        seg = walk[a : b + 1] - walk[a]
+        dev = np.abs(chord[0] * seg[:, 1] - chord[1] * seg[:, 0]) / max(np.hypot(*chord), 1e-12)
+        assert dev.max() <= 0.02 + 1e-12

@@ -100,44 +100,81 @@ def overview_camera(
     return cam
 
 
+def simplify_polyline(points: np.ndarray, tol: float) -> np.ndarray:
+    """Indices of ``points`` float[M, 2] to keep so that every dropped point lies within ``tol`` of the kept polyline.
+
+    Greedy: extend the current straight piece while all points it covers stay within ``tol``
+    of the chord.  AGV paths are straight cell moves joined by in-place turns, so a whole run
+    of collinear moves becomes one segment.
+    """
+    M = len(points)
+    if M <= 2:
+        return np.arange(M)
+    keep = [0]
+    anchor, j = 0, 2
+    while j < M:
+        chord = points[j] - points[anchor]
+        span = points[anchor + 1 : j] - points[anchor]  # [j-anchor-1, 2]
+        length = np.hypot(*chord)
+        if length > 0:
+            dev = np.abs(chord[0] * span[:, 1] - chord[1] * span[:, 0]) / length
+            # also break where the path doubles back along the chord (a robot reversing)
+            along = span @ chord / length
+            bad = (dev > tol).any() or (along < -tol).any() or (along > length + tol).any()
+        else:
+            bad = (np.hypot(span[:, 0], span[:, 1]) > tol).any()
+        if bad:
+            anchor = j - 1
+            keep.append(anchor)
+        j += 1
+    keep.append(M - 1)
+    return np.array(keep, dtype=np.int64)
+
+
 class _Trails:
-    """Per-robot trail knots: trace rows where the robot has moved another ``spacing`` metres."""
+    """Per-robot trail knots: trace rows where the robot's (simplified) driven path bends."""
 
     def __init__(self, xy: np.ndarray, spacing: float, max_segments: int):
         # xy float[K, N, 2]
         K, N, _ = xy.shape
         self.xy = xy
         self.knots: list[np.ndarray] = []
+        per_robot = max(2, max_segments // max(N, 1))
         for i in range(N):
             step = np.linalg.norm(np.diff(xy[:, i], axis=0), axis=-1)  # [K-1]
             dist = np.concatenate([[0.0], np.cumsum(step)])  # [K]
-            # a new knot each time the travelled distance passes a multiple of spacing
+            # candidate knots each time the travelled distance passes a multiple of spacing ...
             bucket = np.floor(dist / spacing).astype(np.int64)
-            knots = np.flatnonzero(np.diff(bucket, prepend=-1) > 0)
-            per_robot = max(2, max_segments // max(N, 1))
+            cand = np.flatnonzero(np.diff(bucket, prepend=-1) > 0)
+            # ... reduced to the bends of the path (straight runs become one segment)
+            knots = cand[simplify_polyline(xy[cand, i], tol=spacing / 4)]
             if len(knots) > per_robot:  # thin uniformly so the whole path stays visible
                 knots = knots[np.linspace(0, len(knots) - 1, per_robot).astype(np.int64)]
             self.knots.append(knots)
 
-    def add_to(self, scene: mujoco.MjvScene, k: int, colors: np.ndarray, radius: float) -> None:
-        """Append capsule segments from each robot's knots up to row k (and its pose at k) to scene."""
+    def add_to(self, scene: mujoco.MjvScene, k: int, colors: np.ndarray, width_px: float) -> None:
+        """Append line segments from each robot's knots up to row k (and its pose at k) to scene.
+
+        GL lines, not capsules: a capsule is a shaded mesh and a few thousand of them cost
+        llvmpipe several hundred ms per frame; lines cost almost nothing.
+        """
         for i, knots in enumerate(self.knots):
             upto = knots[: np.searchsorted(knots, k, side="right")]
             pts = self.xy[np.append(upto, k), i]  # [M, 2]
             if len(pts) < 2:
                 continue
-            rgba = np.array([*colors[i, :3], 0.85], dtype=np.float32)
+            rgba = np.array([*colors[i, :3], 1.0], dtype=np.float32)
             for a, b in zip(pts[:-1], pts[1:]):
                 if scene.ngeom >= scene.maxgeom:
                     return
                 if a[0] == b[0] and a[1] == b[1]:
                     continue
                 g = scene.geoms[scene.ngeom]
-                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba)
+                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba)
                 mujoco.mjv_connector(
                     g,
-                    mujoco.mjtGeom.mjGEOM_CAPSULE,
-                    radius,
+                    mujoco.mjtGeom.mjGEOM_LINE,
+                    width_px,
                     np.array([a[0], a[1], TRAIL_Z]),
                     np.array([b[0], b[1], TRAIL_Z]),
                 )
@@ -240,7 +277,7 @@ def render_video(
                 mujoco.mj_camlight(model, data)
                 renderer.update_scene(data, camera=cam)
                 if trails:
-                    trail.add_to(renderer.scene, int(k), colors, radius=0.03 * scenario.cell_size)
+                    trail.add_to(renderer.scene, int(k), colors, width_px=max(2.0, height / 160))
                 frame = renderer.render()  # uint8[height, width, 3]
                 writer.append_data(_caption(frame, f"step {steps[k]}   t = {times[k]:6.2f} s", font))
         finally:
