@@ -27,6 +27,7 @@ following into a cell vacated in the same step and rotations are allowed, exactl
 
 from __future__ import annotations
 
+import gc
 import itertools
 import time
 from heapq import heappop, heappush
@@ -95,7 +96,7 @@ class _Vertex:
         "gen_set",  # the collision set that generated this vertex in the current search
         "back_ptr",
         "preds",  # predecessors in the current search (targets of back-propagation)
-        "forward",  # next standard vertex on a traced path to the goal (itself at the goal)
+        "forward",  # key of the next standard vertex on a traced path to the goal (its own key at the goal)
         "open",
         "closed",
         "search",  # id of the search that last reset the per-search fields
@@ -160,10 +161,11 @@ class _Planner:
     def path(self, start: tuple[int, ...]) -> list[tuple[int, ...]]:
         """Joint states from ``start`` to the goal (both included)."""
         self._find(start)
-        v = self.graph[start]
+        graph = self.graph
+        v = graph[start]
         out = [v.key]
-        while v.forward is not v:
-            v = v.forward
+        while v.forward != v.key:
+            v = graph[v.forward]
             out.append(v.key)
         return out
 
@@ -173,7 +175,7 @@ class _Planner:
         if v is None or v.forward is None:
             self._find(start)
             v = self.graph[start]
-        return v.forward.key
+        return v.forward
 
     # ------------------------------------------------------------------ search
     def _new(self, key, inter: bool, hs: int) -> _Vertex:
@@ -214,7 +216,7 @@ class _Planner:
                 continue
             v.open = False
             if v.forward is None and not v.inter and v.key == goal:
-                v.forward = v
+                v.forward = goal
                 v.h = 0.0
             if v.forward is not None:
                 self._trace(v)
@@ -240,14 +242,16 @@ class _Planner:
 
     def _trace(self, end: _Vertex) -> None:
         """Set forward pointers and exact (uninflated) cost-to-go back from ``end`` to the search start."""
-        nxt = end.forward if end.inter else end
+        # Forward pointers are keys, not vertices, so that the search graph has no reference
+        # cycles and is freed by reference counting (the solver runs with the cyclic GC off).
+        nxt = end.forward if end.inter else end.key
         v = end
         while v.back_ptr is not None:
             p = v.back_ptr
             p.h = v.h + (v.cost - p.cost)
             p.forward = nxt
             if not p.inter:
-                nxt = p
+                nxt = p.key
             v = p
 
     def _push(self, heap, v: _Vertex) -> None:
@@ -387,22 +391,47 @@ def solve_odrmstar(
     time_limit: float = 10.0,
     max_vertices: int = 3_000_000,
 ) -> SolveResult:
-    """Plan with ODrM*; never raises for a hard instance: timeouts and failures come back as a status."""
+    """Plan with ODrM*; never raises for a hard instance: timeouts and failures come back as a status.
+
+    The cyclic garbage collector is paused during the search: the search graph holds
+    millions of small objects without reference cycles, and full collections over it
+    would cost up to two thirds of the run time.  ``max_vertices`` bounds memory (about
+    1 kB per vertex at 64 robots); running out of it is reported as a timeout.
+    """
     t0 = time.perf_counter()
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        status, reason, cells, cost, expanded, width, subplanners = _search(
+            scenario, epsilon, t0 + time_limit, max_vertices
+        )
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    el = time.perf_counter() - t0
+    if status != "solved":
+        if status == "timeout":
+            reason = f"{reason} after {el:.2f} s"
+        return SolveResult(None, status, reason, el, expanded, NAME)
+    info = {"epsilon": float(epsilon), "time_limit": float(time_limit), "cost": cost, "expanded": expanded}
+    info.update(elapsed=el, subplanners=subplanners)
+    plan = plan_from_cells(cells, width, NAME, info)
+    return SolveResult(plan, "solved", "solved", el, expanded, NAME, cost)
+
+
+def _search(scenario: Scenario, epsilon: float, deadline: float, max_vertices: int):
     lat = Lattice.build(scenario)
-    ctx = _Context(lat, epsilon, t0 + time_limit, max_vertices)
+    ctx = _Context(lat, epsilon, deadline, max_vertices)
     top = ctx.planner(frozenset(range(scenario.num_agents)))
-    info = {"epsilon": float(epsilon), "time_limit": float(time_limit)}
+    cells, cost = None, None
     try:
         cells = top.path(lat.starts)
+        cost = float(top.graph[lat.goals].cost) if len(cells) > 1 else 0.0
+        status, reason = "solved", "solved"
     except SearchTimeout as exc:
-        el = time.perf_counter() - t0
-        return SolveResult(None, "timeout", f"{exc} after {el:.2f} s", el, ctx.expanded, NAME)
+        status, reason = "timeout", str(exc)
     except NoSolution as exc:
-        el = time.perf_counter() - t0
-        return SolveResult(None, "no_solution", str(exc), el, ctx.expanded, NAME)
-    el = time.perf_counter() - t0
-    cost = float(top.graph[lat.goals].cost) if len(cells) > 1 else 0.0
-    info.update(cost=cost, expanded=ctx.expanded, elapsed=el, subplanners=len(ctx.planners) - 1)
-    plan = plan_from_cells(cells, lat.width, NAME, info)
-    return SolveResult(plan, "solved", "solved", el, ctx.expanded, NAME, cost)
+        status, reason = "no_solution", str(exc)
+    out = (status, reason, cells, cost, ctx.expanded, lat.width, len(ctx.planners) - 1)
+    ctx.planners.clear()  # the only reference cycle (planner <-> context): the graph is freed right here
+    return out

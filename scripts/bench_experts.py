@@ -1,0 +1,119 @@
+"""Expert planners on the DHC benchmark: success within the limit, time, solution quality. One core.
+
+    python scripts/bench_experts.py [--json] [--cases 20] [--sizes 40 80] [--agents 16 64]
+        [--solvers odrmstar cbs] [--epsilon 10] [--time-limit 10] [--out results.json]
+
+Per setting (map size, agents, solver) over the first K cases of the DHC test set:
+success rate within the limit, median and max wall time over all cases (an unsolved case
+counts with the time it took to give up), SOC/LB = sum of costs over the sum of
+individual shortest distances (mean over solved cases), mean makespan (solved cases).
+Every returned plan is checked with tirl_phys.experts.validate; an invalid plan is an error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import platform
+import statistics
+import sys
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from tirl_phys.benchmarks import load_dhc  # noqa: E402
+from tirl_phys.distance import distance_tables  # noqa: E402
+from tirl_phys.experts import solve_detailed, validate  # noqa: E402
+from tirl_phys.scenario import write_text_atomic  # noqa: E402
+
+
+def lower_bound(sc) -> int:
+    d = distance_tables(sc.obstacles, sc.goals)  # [N, H, W]
+    return int(sum(int(d[i, r, c]) for i, (r, c) in enumerate(sc.starts.tolist())))
+
+
+def bench(size: int, agents: int, solver: str, cases: int, epsilon: float, time_limit: float, bar) -> dict:
+    times, socs, makespans, statuses = [], [], [], []
+    for sc in load_dhc(size, agents)[:cases]:
+        gc.collect()
+        res = solve_detailed(sc, solver=solver, epsilon=epsilon, time_limit=time_limit)
+        times.append(res.elapsed)
+        statuses.append(res.status)
+        if res.plan is not None:
+            bad = validate(sc, res.plan)
+            if bad:
+                raise SystemExit(f"{solver} returned an invalid plan on {sc.name}: {bad[0]}")
+            lb = lower_bound(sc)
+            socs.append(res.plan.sum_of_costs() / lb if lb else 1.0)
+            makespans.append(res.plan.makespan())
+        bar.update(1)
+        bar.set_postfix_str(f"{size}x{size}/{agents} {solver}: {res.status} {res.elapsed:.2f}s")
+    n = len(times)
+    return {
+        "map_size": size,
+        "agents": agents,
+        "solver": solver,
+        "epsilon": epsilon if solver == "odrmstar" else None,
+        "time_limit": time_limit,
+        "cases": n,
+        "success": statuses.count("solved") / n,
+        "timeouts": statuses.count("timeout"),
+        "no_solution": statuses.count("no_solution"),
+        "median_s": statistics.median(times),
+        "max_s": max(times),
+        "soc_over_lb": float(np.mean(socs)) if socs else None,
+        "mean_makespan": float(np.mean(makespans)) if makespans else None,
+        "times_s": times,
+    }
+
+
+def table(rows: list[dict]) -> str:
+    head = (
+        f"{'map':>6} {'agents':>6} {'solver':>9} {'success':>8} {'median s':>9} {'max s':>8} {'SOC/LB':>7} "
+        f"{'makespan':>9}"
+    )
+    lines = [head]
+    for r in rows:
+        soc = f"{r['soc_over_lb']:.3f}" if r["soc_over_lb"] is not None else "-"
+        mk = f"{r['mean_makespan']:.1f}" if r["mean_makespan"] is not None else "-"
+        lines.append(
+            f"{r['map_size']:>4}^2 {r['agents']:>6} {r['solver']:>9} {r['success']:>8.0%} {r['median_s']:>9.3f} "
+            f"{r['max_s']:>8.2f} {soc:>7} {mk:>9}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    ap.add_argument("--cases", type=int, default=20, help="first K cases of each setting (max 200)")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[40, 80], choices=(40, 80))
+    ap.add_argument("--agents", type=int, nargs="+", default=[4, 16, 32, 64], choices=(4, 8, 16, 32, 64))
+    ap.add_argument("--solvers", nargs="+", default=["odrmstar"], choices=("odrmstar", "cbs"))
+    ap.add_argument("--epsilon", type=float, default=10.0, help="ODrM* inflation")
+    ap.add_argument("--time-limit", type=float, default=10.0, help="seconds per case")
+    ap.add_argument("--out", default=None, help="also write the JSON rows to this file (atomically)")
+    args = ap.parse_args(argv)
+    if not 1 <= args.cases <= 200:
+        ap.error("--cases must lie in 1..200")
+    settings = [(s, a, v) for v in args.solvers for s in args.sizes for a in args.agents]
+    rows = []
+    with tqdm(total=len(settings) * args.cases, unit="case", file=sys.stderr, dynamic_ncols=True) as bar:
+        for size, agents, solver in settings:
+            rows.append(bench(size, agents, solver, args.cases, args.epsilon, args.time_limit, bar))
+    meta = {"machine": platform.machine(), "python": platform.python_version(), "cpus": os.cpu_count()}
+    if args.out:
+        write_text_atomic(args.out, json.dumps({"meta": meta, "rows": rows}, indent=1) + "\n")
+    if args.json:
+        print(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    else:
+        print(table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
