@@ -1,0 +1,115 @@
+#!/usr/bin/env python
+"""Train the shipped policies (tirl, tirl_pe, res2) with one committed config, then copy them into policies/.
+
+    python scripts/train_shipped.py launch  [--config session] [--runs runs]   # demos, then 3 background trainings
+    python scripts/train_shipped.py status  [--runs runs]                        # where each run stands
+    python scripts/train_shipped.py collect [--config session] [--runs runs]     # policies/*.pt + cards + curves
+
+``launch`` generates the config's ODrM* demos once (shared by the three runs), then starts
+``tirl-phys train`` for each network in the background (nohup, one torch thread each, logs
+in RUNS/<config>_<network>.log).  Rerunning ``launch`` resumes interrupted runs (--resume).
+``collect`` copies each finished run's policy.pt and model card to policies/<network>.pt/.json,
+its curves to policies/curves/, and adds the training command to the card.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+NETWORKS = ("tirl", "tirl_pe", "res2")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cmd(config: str, net: str, runs: Path, resume: bool) -> list[str]:
+    out = runs / f"{config}_{net}"
+    cmd = ["tirl-phys", "train", "--config", config, "--network", net, "--out", str(out)]
+    cmd += ["--demos", str(runs / f"demos_{config}"), "--threads", "1", "--no-progress"]
+    return cmd + (["--resume"] if resume else [])
+
+
+def launch(args) -> int:
+    runs = Path(args.runs)
+    runs.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    subprocess.run(
+        ["tirl-phys", "demos", "--config", args.config, "--out", str(runs / f"demos_{args.config}")], check=True
+    )
+    for net in args.networks:
+        out = runs / f"{args.config}_{net}"
+        resume = (out / "checkpoint.pt").exists()
+        if (out / "policy.pt").exists():
+            print(f"{net}: already finished ({out / 'policy.pt'})")
+            continue
+        log = open(runs / f"{args.config}_{net}.log", "a")
+        p = subprocess.Popen(
+            _cmd(args.config, net, runs, resume), stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True
+        )
+        print(f"{net}: pid {p.pid}{' (resumed)' if resume else ''}, log {log.name}")
+    return 0
+
+
+def status(args) -> int:
+    runs = Path(args.runs)
+    for net in args.networks:
+        out = runs / f"{args.config}_{net}"
+        m = out / "metrics.jsonl"
+        last = [json.loads(x) for x in m.read_text().splitlines()] if m.exists() else []
+        train = [r for r in last if "loss" in r]
+        val = [r for r in last if "val_greedy" in r]
+        t = train[-1] if train else {}
+        v = val[-1] if val else {}
+        done = "finished" if (out / "policy.pt").exists() else "running/stopped"
+        print(
+            f"{net:8s} {done:16s} update {t.get('update', 0):5d} stage {t.get('stage', '-')} "
+            f"loss {t.get('loss', float('nan')):.3f} acc {t.get('expert_acc', float('nan')):.3f} "
+            f"val greedy {v.get('val_greedy', float('nan')):.2f} sampled {v.get('val_sampled', float('nan')):.2f} "
+            f"({t.get('train_seconds', 0) / 60:.0f} min)"
+        )
+    return 0
+
+
+def collect(args) -> int:
+    from tirl_phys.policy import write_model_card
+
+    runs = Path(args.runs)
+    dest = ROOT / "policies"
+    curves = dest / "curves"
+    curves.mkdir(parents=True, exist_ok=True)
+    for net in args.networks:
+        out = runs / f"{args.config}_{net}"
+        if not (out / "policy.pt").exists():
+            print(f"{net}: not finished, skipped")
+            continue
+        shutil.copyfile(out / "policy.pt", dest / f"{net}.pt")
+        shutil.copyfile(out / "policy.json", dest / f"{net}.json")
+        for name in ("loss.png", "validation.png", "metrics.csv", "validation.csv", "summary.json"):
+            if (out / name).exists():
+                shutil.copyfile(out / name, curves / f"{net}_{name}")
+        cmd = " ".join(_cmd(args.config, net, Path("runs"), False))
+        write_model_card(
+            dest / f"{net}.pt",
+            training_command=f"python scripts/train_shipped.py launch --config {args.config}  # runs: {cmd}",
+            curves=[f"curves/{net}_loss.png", f"curves/{net}_validation.png", f"curves/{net}_metrics.csv"],
+        )
+        print(f"{net}: -> {dest / f'{net}.pt'}")
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("action", choices=("launch", "status", "collect"))
+    ap.add_argument("--config", default="session")
+    ap.add_argument("--runs", default=str(ROOT / "runs"))
+    ap.add_argument("--networks", nargs="+", default=list(NETWORKS), choices=NETWORKS)
+    args = ap.parse_args(argv)
+    return {"launch": launch, "status": status, "collect": collect}[args.action](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

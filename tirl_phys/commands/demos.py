@@ -1,0 +1,31 @@
+"""``tirl-phys demos``: generate the expert demonstrations (ODrM*) of a training config, resumably."""
+
+from __future__ import annotations
+
+NAME = "demos"
+HELP = "solve a config's random curriculum instances with ODrM* into .npz demo shards (resumable)"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--config", required=True, help="committed config name (paper, cpu_budget, session, tiny) or JSON")
+    p.add_argument("--out", required=True, help="demo folder (shards + index.json); rerun to resume")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: the config's)")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run(args) -> int:
+    from ..errors import InputError
+    from ..train import generate_demos, load_config
+
+    config = load_config(args.config)
+    if args.workers is not None and args.workers < 1:
+        raise InputError("--workers must be at least 1")
+    index = generate_demos(config, args.out, workers=args.workers, progress=not args.no_progress)
+    for s, c in enumerate(index["stages"]):
+        st = config.stages[s]
+        print(
+            f"stage {s} (sides {st.sides[0]}-{st.sides[1]}, agents {st.agents[0]}-{st.agents[1]}): "
+            f"{c['solved']} solved, {c['timeout']} timed out, {c['unplaceable']} unplaceable, "
+            f"{c['invalid'] + c['error']} failed; {c['samples']} agent-steps"
+        )
+    return 0

@@ -1,0 +1,392 @@
+"""Expert demonstrations: ODrM* plans on random scenarios, stored compactly, observations rebuilt on demand.
+
+On disk a demo set is a folder of ``.npz`` shards, one per (curriculum stage,
+block of ``demo_shard_size`` instances), plus ``index.json`` with the counts.
+A shard holds scenarios (packed obstacle bits, starts, goals) and the plans'
+positions (int16), never observations: 40x40/64-agent instances have ~6k
+agent-steps each, and an observation is 486 bits, so rebuilding them with the
+vectorised :class:`~tirl_phys.observation.BatchObserver` when training starts
+is cheaper than storing them.  A shard is written atomically once all its
+instances are done, so an interrupted generation resumes at the first missing
+shard.  Instances whose ODrM* call times out are skipped and counted, as
+PRIMAL/TIRL do.
+
+Instance k of stage s is drawn from ``SeedSequence([seed, s, k])``: the set is
+the same whatever the number of workers or interruptions.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import multiprocessing as mp
+import os
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError, ScenarioError
+from ..generate import random_scenario
+from ..observation import CHANNELS, FOV, BatchObserver
+from ..plan import Plan
+from ..rules import NUM_ACTIONS, STAY, step_batch
+from ..scenario import Scenario
+from .config import TrainConfig
+
+FIELD_BITS = CHANNELS * FOV * FOV  # 486 bits -> 61 bytes packed
+STATUS = ("solved", "timeout", "unplaceable", "invalid", "error", "no_solution")
+SOLVED, TIMEOUT, UNPLACEABLE, INVALID, ERROR, NO_SOLUTION = range(len(STATUS))
+
+
+@dataclass(frozen=True)
+class Demo:
+    """One expert demonstration: a scenario, the expert's plan from its starts, and the curriculum stage."""
+
+    scenario: Scenario
+    plan: Plan
+    stage: int
+
+
+@dataclass(frozen=True)
+class InstanceSpec:
+    """What a worker needs to draw and solve one instance (picklable, no config object)."""
+
+    seed: int
+    stage: int
+    index: int
+    sides: tuple[int, int]
+    agents: tuple[int, int]
+    density: tuple[float, float]
+    epsilon: float
+    time_limit: float
+
+
+def instance_scenario(spec: InstanceSpec) -> Scenario:
+    """The random scenario of an instance (deterministic in its seed, stage and index)."""
+    rng = np.random.default_rng(np.random.SeedSequence([spec.seed, spec.stage, spec.index]))
+    side = int(rng.integers(spec.sides[0], spec.sides[1] + 1))
+    n = int(rng.integers(spec.agents[0], spec.agents[1] + 1))
+    density = float(rng.uniform(*spec.density))
+    return random_scenario(rng, side, n, density, name=f"demo-s{spec.stage}-{spec.index}")
+
+
+def plan_is_valid(scenario: Scenario, plan: Plan) -> bool:
+    """Replaying the plan's actions with THE step rules reproduces its positions and ends on the goals."""
+    if plan.positions.shape[1] != scenario.num_agents or not np.array_equal(plan.positions[0], scenario.starts):
+        return False
+    if np.any(plan.actions < 0):
+        return False
+    pos = plan.positions[:1].astype(np.int64)  # [1, N, 2]
+    obst, goals = scenario.obstacles[None], scenario.goals[None]
+    for t in range(plan.horizon):
+        pos = step_batch(obst, pos, goals, plan.actions[t][None]).positions
+        if not np.array_equal(pos[0], plan.positions[t + 1]):
+            return False
+    return bool(np.array_equal(pos[0], scenario.goals))
+
+
+def solve_expert(scenario: Scenario, epsilon: float, time_limit: float) -> Plan | None:
+    """ODrM* plan (trimmed after the last arrival), or None on timeout / no solution."""
+    return solve_expert_detailed(scenario, epsilon, time_limit)[0]
+
+
+def solve_expert_detailed(scenario: Scenario, epsilon: float, time_limit: float) -> tuple[Plan | None, int]:
+    """(plan or None, STATUS code) of ODrM* on ``scenario``."""
+    from ..experts import solve_detailed  # late: keeps `import tirl_phys.train` light
+
+    res = solve_detailed(scenario, solver="odrmstar", epsilon=epsilon, time_limit=time_limit)
+    if res.plan is None:
+        return None, NO_SOLUTION if res.status == "no_solution" else TIMEOUT
+    return res.plan.trimmed(), SOLVED
+
+
+def solve_instance(spec: InstanceSpec) -> dict:
+    """Worker entry: draw, solve, check; returns plain arrays (small to pickle)."""
+    t0 = time.perf_counter()
+    try:
+        sc = instance_scenario(spec)
+    except ScenarioError:
+        return {"index": spec.index, "status": UNPLACEABLE, "time": 0.0}
+    try:
+        plan, status = solve_expert_detailed(sc, spec.epsilon, spec.time_limit)
+    except Exception as exc:  # a solver bug must not kill a long generation; it is counted and reported
+        return {"index": spec.index, "status": ERROR, "time": time.perf_counter() - t0, "error": repr(exc)[:200]}
+    dt = time.perf_counter() - t0
+    if plan is None:
+        return {"index": spec.index, "status": status, "time": dt}
+    if not plan_is_valid(sc, plan):
+        return {"index": spec.index, "status": INVALID, "time": dt}
+    return {
+        "index": spec.index,
+        "status": SOLVED,
+        "time": dt,
+        "obstacles": sc.obstacles,
+        "starts": sc.starts,
+        "goals": sc.goals,
+        "positions": plan.positions,
+    }
+
+
+# ---------------------------------------------------------------- shards
+def _atomic_savez(path: Path, **arrays) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(buf.getvalue())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_shard(path: Path, stage: int, results: Sequence[dict]) -> None:
+    """results: solve_instance outputs of one block (any status)."""
+    results = sorted(results, key=lambda r: r["index"])
+    ok = [r for r in results if r["status"] == SOLVED]
+    meta = np.array(
+        [
+            [
+                r["index"],
+                r["status"],
+                *(r["obstacles"].shape if r["status"] == SOLVED else (0, 0)),
+                len(r["starts"]) if r["status"] == SOLVED else 0,
+                len(r["positions"]) - 1 if r["status"] == SOLVED else -1,
+            ]
+            for r in results
+        ],
+        dtype=np.int64,
+    ).reshape(-1, 6)  # index, status, H, W, N, T
+    cat = np.concatenate
+    _atomic_savez(
+        path,
+        stage=np.int64(stage),
+        meta=meta,
+        time=np.array([r["time"] for r in results], dtype=np.float32),
+        obstacle_bits=np.packbits(cat([r["obstacles"].ravel() for r in ok])) if ok else np.zeros(0, np.uint8),
+        starts=cat([r["starts"] for r in ok]).astype(np.int16) if ok else np.zeros((0, 2), np.int16),
+        goals=cat([r["goals"] for r in ok]).astype(np.int16) if ok else np.zeros((0, 2), np.int16),
+        positions=cat([r["positions"].reshape(-1, 2) for r in ok]).astype(np.int16)
+        if ok
+        else np.zeros((0, 2), np.int16),
+    )
+
+
+def read_shard(path: Path) -> tuple[list[Demo], np.ndarray, np.ndarray]:
+    """(solved demos, meta int[K, 6], solve times float[K]); a damaged shard is an InputError naming it."""
+    try:
+        with np.load(path) as z:
+            stage = int(z["stage"])
+            meta, times = z["meta"], z["time"]
+            obst = np.unpackbits(z["obstacle_bits"]).astype(bool)
+            starts, goals, positions = z["starts"], z["goals"], z["positions"]
+    except Exception as exc:
+        raise InputError(
+            f"{path}: unreadable demo shard ({type(exc).__name__}: {exc}); delete it to regenerate"
+        ) from None
+    demos = []
+    o = a = p = 0
+    for index, status, H, W, N, T in meta.tolist():
+        if status != SOLVED:
+            continue
+        sc = Scenario(
+            obst[o : o + H * W].reshape(H, W),
+            starts[a : a + N].astype(np.int64),
+            goals[a : a + N].astype(np.int64),
+            1.0,
+            f"demo-s{stage}-{index}",
+        )
+        plan = Plan(positions[p : p + (T + 1) * N].astype(np.int64).reshape(T + 1, N, 2), solver="odrmstar")
+        demos.append(Demo(sc, plan, stage))
+        o, a, p = o + H * W, a + N, p + (T + 1) * N
+    return demos, meta, times
+
+
+def shard_path(root: Path, stage: int, block: int) -> Path:
+    return Path(root) / f"stage{stage}_shard{block:04d}.npz"
+
+
+def instance_specs(config: TrainConfig, stage: int) -> list[InstanceSpec]:
+    st = config.stages[stage]
+    return [
+        InstanceSpec(
+            config.seed, stage, k, st.sides, st.agents, config.density, config.demo_epsilon, config.demo_time_limit
+        )
+        for k in range(st.demo_instances)
+    ]
+
+
+def _worker_init() -> None:
+    os.environ["OMP_NUM_THREADS"] = "1"
+
+
+def generate_demos(
+    config: TrainConfig, root: str | os.PathLike, workers: int | None = None, progress: bool = True
+) -> dict:
+    """Solve every stage's demo instances into shards under ``root`` (resumable); returns the counts (index.json)."""
+    from tqdm import tqdm
+
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    workers = config.demo_workers if workers is None else workers
+    todo: list[tuple[int, int, list[InstanceSpec]]] = []
+    for s in range(len(config.stages)):
+        specs = instance_specs(config, s)
+        for b in range(0, len(specs), config.demo_shard_size):
+            if not shard_path(root, s, b // config.demo_shard_size).exists():
+                todo.append((s, b // config.demo_shard_size, specs[b : b + config.demo_shard_size]))
+    total = sum(len(t[2]) for t in todo)
+    counts = {k: 0 for k in STATUS}
+    if total:
+        flat = [spec for _, _, specs in todo for spec in specs]
+        bar = tqdm(total=total, desc="ODrM* demos", unit="inst", disable=not progress, dynamic_ncols=True)
+        pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init) if workers > 1 else None
+        results = pool.imap(solve_instance, flat) if pool else map(solve_instance, flat)
+        try:
+            for s, block, specs in todo:
+                got = []
+                for _ in specs:
+                    r = next(results)
+                    got.append(r)
+                    counts[STATUS[r["status"]]] += 1
+                    bar.update(1)
+                    bar.set_postfix(solved=counts["solved"], timeout=counts["timeout"])
+                write_shard(shard_path(root, s, block), s, got)
+        finally:
+            bar.close()
+            if pool:
+                pool.terminate()
+    return write_index(config, root)
+
+
+def write_index(config: TrainConfig, root: Path) -> dict:
+    """Counts over all shards present (so resumed generations report the whole set)."""
+    from ..scenario import write_text_atomic
+
+    per_stage = []
+    for s in range(len(config.stages)):
+        c = {k: 0 for k in STATUS}
+        c.update(samples=0, solve_time_s=0.0)
+        for path in sorted(Path(root).glob(f"stage{s}_shard*.npz")):
+            _, meta, times = read_shard(path)
+            for st in meta[:, 1]:
+                c[STATUS[st]] += 1
+            ok = meta[:, 1] == SOLVED
+            c["samples"] += int((meta[ok, 4] * meta[ok, 5]).sum())
+            c["solve_time_s"] = round(c["solve_time_s"] + float(times.sum()), 2)
+        per_stage.append(c)
+    index = {"config": config.name, "seed": config.seed, "epsilon": config.demo_epsilon, "stages": per_stage}
+    write_text_atomic(Path(root) / "index.json", json.dumps(index, indent=1) + "\n")
+    return index
+
+
+def load_demos(root: str | os.PathLike, stages: int | None = None) -> list[Demo]:
+    """All solved demos under ``root`` in a deterministic order (stage, shard, instance)."""
+    root = Path(root)
+    if not root.is_dir():
+        raise InputError(f"{root}: no such demo folder (generate it with `tirl-phys demos`)")
+    demos: list[Demo] = []
+    for path in sorted(root.glob("stage*_shard*.npz")):
+        d, _, _ = read_shard(path)
+        demos.extend(x for x in d if stages is None or x.stage < stages)
+    return demos
+
+
+def relabel(scenario: Scenario, positions: np.ndarray, stage: int, epsilon: float, time_limit: float) -> Demo | None:
+    """DAgger: the expert's plan from a joint state the learner visited (same map and goals), or None."""
+    sc = scenario.with_agents(np.asarray(positions, dtype=np.int64), scenario.goals, name=f"{scenario.name}-dagger")
+    plan = solve_expert(sc, epsilon, time_limit)
+    if plan is None or plan.horizon == 0 or not plan_is_valid(sc, plan):
+        return None
+    return Demo(sc, plan, stage)
+
+
+# ---------------------------------------------------------------- expert samples
+@dataclass
+class ExpertSamples:
+    """Expert-labelled agent states, observations packed: 61 bytes + a few per sample.
+
+    field uint8[M, 61] (np.packbits of bool[6, 9, 9]); prev uint8[M]; position int16[M, 2]; label uint8[M];
+    stage uint8[M].
+    """
+
+    field: np.ndarray
+    prev: np.ndarray
+    position: np.ndarray
+    label: np.ndarray
+    stage: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.label)
+
+    @classmethod
+    def empty(cls) -> ExpertSamples:
+        return cls(
+            np.zeros((0, (FIELD_BITS + 7) // 8), np.uint8),
+            np.zeros(0, np.uint8),
+            np.zeros((0, 2), np.int16),
+            np.zeros(0, np.uint8),
+            np.zeros(0, np.uint8),
+        )
+
+    def extend(self, other: ExpertSamples) -> None:
+        for name in ("field", "prev", "position", "label", "stage"):
+            setattr(self, name, np.concatenate([getattr(self, name), getattr(other, name)]))
+
+    def stage_counts(self, num_stages: int) -> np.ndarray:
+        return np.bincount(self.stage, minlength=num_stages)
+
+
+def demo_samples(demo: Demo, border: str, keep_idle: float, rng: np.random.Generator) -> ExpertSamples:
+    """Every (time, agent) of a demo as an expert sample; "idle on goal" samples thinned to ``keep_idle``."""
+    sc, plan = demo.scenario, demo.plan
+    T, N = plan.horizon, sc.num_agents
+    pos = plan.positions[:T]  # [T, N, 2]: states at which an action was taken
+    obs = BatchObserver(border)
+    obs.reset(sc.obstacles[None], sc.goals[None])  # static layers once; then one cheap gather per time step
+    field = np.concatenate([obs(pos[t][None])[0] for t in range(T)]).reshape(T * N, FIELD_BITS)  # bool[T*N, 486]
+    prev = np.concatenate([np.full((1, N), STAY), plan.actions[:-1]]).reshape(-1)  # [T*N]
+    label = plan.actions.reshape(-1)
+    idle = (label == STAY) & np.all(pos == sc.goals[None], axis=-1).reshape(-1)
+    keep = ~idle | (rng.random(T * N) < keep_idle)
+    return ExpertSamples(
+        np.packbits(field[keep], axis=1),
+        prev[keep].astype(np.uint8),
+        pos.reshape(-1, 2)[keep].astype(np.int16),
+        label[keep].astype(np.uint8),
+        np.full(int(keep.sum()), demo.stage, np.uint8),
+    )
+
+
+def build_samples(
+    demos: Sequence[Demo],
+    border: str,
+    keep_idle: float,
+    seed: int,
+    progress: bool = True,
+) -> ExpertSamples:
+    """Rebuild the observations of all demos (deterministic in ``seed``)."""
+    from tqdm import tqdm
+
+    rng = np.random.default_rng(seed)
+    parts = [demo_samples(d, border, keep_idle, rng) for d in tqdm(demos, desc="expert samples", disable=not progress)]
+    out = ExpertSamples.empty()
+    if parts:
+        out = ExpertSamples(*(np.concatenate([getattr(p, n) for p in parts]) for n in ExpertSamples.__annotations__))
+    return out
+
+
+def unpack_fields(packed: np.ndarray) -> np.ndarray:
+    """uint8[B, 61] -> bool[B, 6, 9, 9]."""
+    return np.unpackbits(packed, axis=1, count=FIELD_BITS).view(bool).reshape(-1, CHANNELS, FOV, FOV)
+
+
+def onehot(actions: np.ndarray) -> np.ndarray:
+    return np.eye(NUM_ACTIONS, dtype=bool)[np.asarray(actions, dtype=np.int64)]

@@ -1,0 +1,590 @@
+"""Imitative reinforcement learning (TIRL): Double DQN on agent transitions + contrastive imitation of ODrM*.
+
+One update, top to bottom (read :meth:`Trainer.update`):
+
+1. collect ``env_steps_per_update`` steps of the batched grid env with the
+   online network, epsilon-greedy per robot (parameter sharing: every robot's
+   step is one transition in the replay buffer);
+2. L1 = Double DQN loss on a replay minibatch (target network synced every
+   ``target_every`` updates);
+3. L2 = supervised contrastive imitation loss on a minibatch of expert-labelled
+   states (ODrM* demos, plus DAgger relabels of states the learner visited);
+4. step AdamW on alpha * L1 + beta * L2.
+
+Every ``val_every`` updates the greedy and the softmax-sampled success on the
+current stage's fixed validation set are measured and the curriculum may
+advance; every ``checkpoint_every`` updates the whole state (weights,
+optimizer, target net, replay buffer, env, curriculum, RNG states, counters,
+DAgger demos) is written atomically, so ``resume`` continues exactly.
+At the end the sampling temperature is chosen on a final validation set and
+the shipped policy checkpoint carries it.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import math
+import os
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..generate import random_suite
+from ..grid import BatchGridEnv
+from ..observation import Observation
+from ..policy.selection import ActionSelection, select_actions
+from ..rules import NUM_ACTIONS
+from ..scenario import Scenario
+from . import dataset as ds
+from .checkpoint import load_state, save_state
+from .config import TrainConfig
+from .curriculum import Curriculum, stage_batch
+from .replay import ReplayBuffer
+
+CHECKPOINT = "checkpoint.pt"
+METRICS = "metrics.jsonl"
+
+
+def _scenario_state(sc: Scenario) -> dict:
+    return {"obstacles": sc.obstacles, "starts": sc.starts, "goals": sc.goals, "name": sc.name}
+
+
+def _scenario_from_state(d: dict) -> Scenario:
+    return Scenario(d["obstacles"], d["starts"], d["goals"], 1.0, d["name"])
+
+
+class Trainer:
+    """A training run in ``out_dir``; ``Trainer(...).run()`` trains to ``config.updates`` and exports the policy."""
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        out_dir: str | os.PathLike,
+        demos_dir: str | os.PathLike | None = None,
+        device: str = "cpu",
+        resume: bool = False,
+        progress: bool = True,
+    ) -> None:
+        import torch
+
+        from .. import policy as pol
+
+        self.torch = torch
+        self.config = config
+        self.out = Path(out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.demos_dir = Path(demos_dir) if demos_dir else self.out / "demos"
+        if device == "cuda" and not torch.cuda.is_available():
+            raise InputError("--device cuda: no CUDA device is available")
+        self.device = torch.device(device)
+        self.progress = progress
+        ckpt_path = self.out / CHECKPOINT
+        if not resume and ckpt_path.exists():
+            raise InputError(f"{ckpt_path} exists: pass --resume to continue that run, or choose another --out")
+        state = load_state(ckpt_path) if resume else None
+        if state is not None and state["config"] != config.to_dict():
+            raise InputError(f"{ckpt_path}: the run was started with a different config; resume with the same one")
+
+        # --- seeds (explicit; every stream saved in checkpoints)
+        random.seed(config.seed)
+        torch.manual_seed(config.seed)
+        self.rng = np.random.default_rng(np.random.SeedSequence([config.seed, 1]))
+
+        # --- networks and optimiser
+        self.net = pol.build_network(config.network, config.network_kwargs, seed=config.seed).to(self.device)
+        self.net.eval()  # train mode only inside update(): collection and validation act in eval mode
+        self.target = copy.deepcopy(self.net).eval()
+        for p in self.target.parameters():
+            p.requires_grad_(False)
+        self.opt = torch.optim.AdamW(self.net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+
+        # --- data
+        self.replay = ReplayBuffer(config.replay_capacity)
+        self.curriculum = Curriculum.from_config(config)
+        if not any(self.demos_dir.glob("stage*_shard*.npz")) or state is None:
+            # resumable: finished shards are skipped, so this is cheap when the demos already exist
+            ds.generate_demos(config, self.demos_dir, progress=progress)
+        self.demos = ds.load_demos(self.demos_dir, stages=len(config.stages))
+        if not self.demos:
+            raise InputError(f"{self.demos_dir}: no solved demonstrations (all instances timed out?)")
+        self.dagger_demos: list[ds.Demo] = []
+        self._dagger_round_sizes: list[int] = []
+        self.samples = ds.build_samples(self.demos, config.border, config.keep_idle_fraction, config.seed, progress)
+
+        # --- counters
+        self.updates = 0
+        self.env_steps = 0
+        self.episodes = 0
+        self.episode_successes = 0
+        self.train_seconds = 0.0
+        self.val_history: list[dict] = []
+        self._acc: dict[str, list[float]] = {}
+        self.env: BatchGridEnv | None = None
+        if state is not None:
+            self._load(state)
+        else:
+            self._new_env()
+        self.val_sets = [
+            random_suite(config.val_seed + s, st.val_side, st.val_agents, 0.3, config.val_cases)
+            for s, st in enumerate(config.stages)
+        ]
+
+    # ------------------------------------------------------------------ network io
+    def _tensors(self, field: np.ndarray, prev: np.ndarray, position: np.ndarray):
+        """bool[B,6,9,9], int[B], int[B,2] -> the network's input tensors (float, on the device)."""
+        t = self.torch
+        f = t.from_numpy(np.ascontiguousarray(field, dtype=np.float32)).to(self.device)  # [B, 6, 9, 9]
+        p = t.from_numpy(ds.onehot(prev).astype(np.float32)).to(self.device)  # [B, 5]
+        x = t.from_numpy(np.asarray(position, dtype=np.float32)).to(self.device)  # [B, 2]
+        return f, p, x
+
+    def _q(self, net, field, prev, position):
+        return net(*self._tensors(field, prev, position))  # [B, 5]
+
+    def _q_obs(self, obs: Observation) -> np.ndarray:
+        """Q-values float[B, 5] of flat observations (no grad)."""
+        with self.torch.no_grad():
+            prev = np.argmax(obs.prev_action, axis=-1)
+            return self._q(self.net, obs.field, prev, obs.position).float().cpu().numpy()
+
+    # ------------------------------------------------------------------ schedules
+    def epsilon(self) -> float:
+        c = self.config
+        frac = min(1.0, self.updates / max(1, c.eps_decay))
+        return c.eps_start + frac * (c.eps_end - c.eps_start)
+
+    def learning_rate(self) -> float:
+        c = self.config
+        if self.updates < c.lr_warmup:
+            return c.lr * (self.updates + 1) / c.lr_warmup
+        frac = (self.updates - c.lr_warmup) / max(1, c.updates - c.lr_warmup)
+        return c.lr * (c.lr_min_ratio + (1 - c.lr_min_ratio) * 0.5 * (1 + math.cos(math.pi * min(1.0, frac))))
+
+    # ------------------------------------------------------------------ collection
+    def _new_env(self) -> None:
+        c = self.config
+        scs = stage_batch(self.curriculum.current, self.rng, c.env_batch, c.density)
+        self.env = BatchGridEnv(scs, max_steps=c.env_max_steps or None, border=c.border)
+
+    def collect(self) -> None:
+        """One env step of every running scenario; transitions into the replay buffer."""
+        env = self.env
+        B, N = env.batch_size, env.num_agents
+        act = env.active  # [B]
+        obs = env.observe()
+        flat = obs.flat()
+        q = self._q_obs(flat).reshape(B, N, NUM_ACTIONS)
+        actions = np.argmax(q, axis=-1)  # [B, N]
+        explore = self.rng.random((B, N)) < self.epsilon()
+        actions = np.where(explore, self.rng.integers(0, NUM_ACTIONS, (B, N)), actions)
+        nobs, rewards, done, _ = env.step(actions)
+        m = np.repeat(act, N)  # agents of scenarios that were running
+        nflat = nobs.flat()
+        self.replay.add(
+            field=np.packbits(flat.field.reshape(B * N, -1)[m], axis=1),
+            prev=np.argmax(flat.prev_action[m], axis=-1).astype(np.uint8),
+            position=flat.position[m].astype(np.int16),
+            action=actions.reshape(-1)[m].astype(np.uint8),
+            reward=rewards.reshape(-1)[m],
+            next_field=np.packbits(nflat.field.reshape(B * N, -1)[m], axis=1),
+            next_position=nflat.position[m].astype(np.int16),
+            done=np.repeat(done, N)[m].astype(np.float32),
+        )
+        self.env_steps += int(act.sum())
+        if not env.active.any():
+            self.episodes += B
+            self.episode_successes += int(env.done.sum())
+            self._new_env()
+
+    # ------------------------------------------------------------------ losses
+    def losses(self):
+        """(total, L1 or None, L2, expert accuracy) for one update's minibatches."""
+        from ..policy import ddqn_loss, supcon_imitation_loss
+
+        t, c = self.torch, self.config
+        l1 = None
+        if c.alpha > 0 and len(self.replay) >= max(c.learning_starts, c.batch_rl):
+            b = self.replay.sample(self.rng, c.batch_rl)
+            q = self._q(self.net, ds.unpack_fields(b.field), b.prev, b.position)  # [B, 5]
+            with t.no_grad():
+                nprev = b.action
+                q_next_online = self._q(self.net, ds.unpack_fields(b.next_field), nprev, b.next_position)
+                q_next_target = self._q(self.target, ds.unpack_fields(b.next_field), nprev, b.next_position)
+            l1 = ddqn_loss(
+                q,
+                t.from_numpy(b.action.astype(np.int64)).to(self.device),
+                t.from_numpy(b.reward).to(self.device),
+                q_next_online,
+                q_next_target,
+                t.from_numpy(b.done).to(self.device),
+                gamma=c.gamma,
+            )
+        limit = len(self.samples)
+        if c.expert_follows_curriculum:
+            limit = int(self.samples.stage_counts(len(c.stages))[: self.curriculum.stage + 1].sum()) or limit
+        idx = self.rng.integers(0, limit, c.batch_expert)
+        qe = self._q(
+            self.net, ds.unpack_fields(self.samples.field[idx]), self.samples.prev[idx], self.samples.position[idx]
+        )
+        labels = t.from_numpy(self.samples.label[idx].astype(np.int64)).to(self.device)
+        l2 = supcon_imitation_loss(qe, labels, tau=c.tau)
+        acc = float((qe.argmax(-1) == labels).float().mean())
+        total = c.beta * l2 + (c.alpha * l1 if l1 is not None else 0.0)
+        return total, l1, l2, acc
+
+    def update(self) -> dict:
+        """One training update (collection + losses + optimiser step); returns its scalars."""
+        c = self.config
+        for _ in range(c.env_steps_per_update):
+            self.collect()
+        lr = self.learning_rate()
+        for g in self.opt.param_groups:
+            g["lr"] = lr
+        self.net.train()
+        total, l1, l2, acc = self.losses()
+        self.opt.zero_grad(set_to_none=True)
+        total.backward()
+        gnorm = float(self.torch.nn.utils.clip_grad_norm_(self.net.parameters(), c.grad_clip))
+        self.opt.step()
+        self.net.eval()
+        self.updates += 1
+        if self.updates % c.target_every == 0:
+            self.target.load_state_dict(self.net.state_dict())
+        return {
+            "loss": float(total.detach()),
+            "l1_ddqn": float(l1.detach()) if l1 is not None else float("nan"),
+            "l2_supcon": float(l2.detach()),
+            "expert_acc": acc,
+            "grad_norm": gnorm,
+            "lr": lr,
+        }
+
+    # ------------------------------------------------------------------ validation
+    def success(self, scenarios: list[Scenario], temperature: float | None, seed: int) -> tuple[float, float | None]:
+        """(success rate, mean steps over successes) of the current network; None temperature = greedy argmax.
+
+        Greedy episodes whose joint state (positions and previous actions) repeats from one step to the next
+        are stopped: a deterministic policy would repeat that step forever.
+        """
+        env = BatchGridEnv(scenarios, border=self.config.border)
+        B, N = env.batch_size, env.num_agents
+        rng = np.random.default_rng(seed)
+        while env.active.any():
+            q = self._q_obs(env.observe().flat()).reshape(B, N, NUM_ACTIONS)
+            sel = ActionSelection("greedy") if temperature is None else ActionSelection("softmax", temperature)
+            a = select_actions(q, sel, rng)
+            before = env.positions.copy(), env.prev_actions.copy()
+            env.step(a)
+            if temperature is None:
+                stuck = np.all(env.positions == before[0], axis=(1, 2)) & np.all(env.prev_actions == before[1], axis=1)
+                env.truncated |= env.active & stuck
+        ok = env.done
+        steps = float(env.steps[ok].mean()) if ok.any() else None  # JSON-safe: no successes, no mean
+        return float(ok.mean()), steps
+
+    def validate(self) -> dict:
+        s = self.curriculum.stage
+        scs = self.val_sets[s]
+        g, gs = self.success(scs, None, self.config.val_seed)
+        p, ps = self.success(scs, self.config.val_temperature, self.config.val_seed)
+        rec = {"update": self.updates, "stage": s, "val_greedy": g, "val_greedy_steps": gs}
+        rec.update(val_sampled=p, val_sampled_steps=ps, val_temperature=self.config.val_temperature)
+        moved = self.curriculum.update(self.updates, p)
+        if moved:
+            rec["advanced"] = moved
+            rec["new_stage"] = self.curriculum.stage
+            self._new_env()
+        self.val_history.append(rec)
+        return rec
+
+    def final_validation(self) -> dict:
+        """Greedy and per-temperature sampled success on the final validation set; picks the temperature."""
+        c = self.config
+        res: dict = {"side": c.final_side, "cases": c.final_cases, "seed": c.val_seed + 1000, "agents": {}}
+        means = {T: [] for T in c.temperatures}
+        greedy = []
+        for n in c.final_agents:
+            scs = random_suite(c.val_seed + 1000 + n, c.final_side, n, 0.3, c.final_cases)
+            row = {"greedy": self.success(scs, None, c.val_seed)}
+            greedy.append(row["greedy"][0])
+            for T in c.temperatures:
+                row[f"T={T:g}"] = self.success(scs, T, c.val_seed)
+                means[T].append(row[f"T={T:g}"][0])
+            res["agents"][str(n)] = {k: {"success": v[0], "steps": v[1]} for k, v in row.items()}
+        best = max(c.temperatures, key=lambda T: (np.mean(means[T]), -abs(T - 1.0)))
+        res["mean_success"] = {"greedy": float(np.mean(greedy))} | {f"T={T:g}": float(np.mean(means[T])) for T in means}
+        res["temperature"] = best
+        return res
+
+    # ------------------------------------------------------------------ DAgger
+    def dagger(self) -> int:
+        """Roll out the learner (softmax sampling) on current-stage scenarios; relabel visited states with ODrM*."""
+        c = self.config
+        scs = stage_batch(self.curriculum.current, self.rng, c.dagger_rollouts, c.density)
+        env = BatchGridEnv(scs, border=c.border)
+        B, N = env.batch_size, env.num_agents
+        visited = [env.positions.copy()]
+        while env.active.any():
+            q = self._q_obs(env.observe().flat()).reshape(B, N, NUM_ACTIONS)
+            a = select_actions(q, ActionSelection("softmax", c.dagger_temperature), self.rng)
+            env.step(a)
+            visited.append(env.positions.copy())
+        new = []
+        for b in range(B):
+            T = int(env.steps[b])
+            for t in self.rng.integers(1, max(2, T + 1), c.dagger_states):
+                pos = visited[min(int(t), T)][b]
+                if np.all(pos == scs[b].goals):
+                    continue
+                d = ds.relabel(scs[b], pos, self.curriculum.stage, c.demo_epsilon, c.dagger_time_limit)
+                if d is not None:
+                    new.append(d)
+        self._add_dagger(new)
+        return len(new)
+
+    def _add_dagger(self, demos: list[ds.Demo]) -> None:
+        if not demos:
+            return
+        self.dagger_demos.extend(demos)
+        seed = self.config.seed + 7919 * len(self.dagger_demos)
+        self.samples.extend(ds.build_samples(demos, self.config.border, self.config.keep_idle_fraction, seed, False))
+        if self.config.expert_follows_curriculum:  # keep samples sorted by stage for prefix sampling
+            order = np.argsort(self.samples.stage, kind="stable")
+            for name in ("field", "prev", "position", "label", "stage"):
+                setattr(self.samples, name, getattr(self.samples, name)[order])
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict:
+        env = self.env
+        return {
+            "config": self.config.to_dict(),
+            "updates": self.updates,
+            "env_steps": self.env_steps,
+            "episodes": self.episodes,
+            "episode_successes": self.episode_successes,
+            "train_seconds": self.train_seconds,
+            "val_history": self.val_history,
+            "net": self.net.state_dict(),
+            "target": self.target.state_dict(),
+            "opt": self.opt.state_dict(),
+            "replay": self.replay.state_dict(),
+            "curriculum": self.curriculum.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "torch_rng": self.torch.get_rng_state(),
+            "python_rng": random.getstate(),
+            "acc": self._acc,
+            "env": {
+                "scenarios": [_scenario_state(sc) for sc in env.scenarios],
+                "max_steps": env.max_steps,
+                **{k: getattr(env, k).copy() for k in ("positions", "prev_actions", "steps", "done", "truncated")},
+            },
+            "dagger_round_sizes": list(self._dagger_round_sizes),
+            "dagger_demos": [
+                {"scenario": _scenario_state(d.scenario), "positions": d.plan.positions, "stage": d.stage}
+                for d in self.dagger_demos
+            ],
+        }
+
+    def _load(self, s: dict) -> None:
+        self.updates, self.env_steps = int(s["updates"]), int(s["env_steps"])
+        self.episodes, self.episode_successes = int(s["episodes"]), int(s["episode_successes"])
+        self.train_seconds, self.val_history = float(s["train_seconds"]), list(s["val_history"])
+        self.net.load_state_dict(s["net"])
+        self.target.load_state_dict(s["target"])
+        self.opt.load_state_dict(s["opt"])
+        self.replay = ReplayBuffer.from_state_dict(s["replay"])
+        self.curriculum.load_state_dict(s["curriculum"])
+        self._acc = {k: list(v) for k, v in s["acc"].items()}
+        e = s["env"]
+        self.env = BatchGridEnv([_scenario_from_state(d) for d in e["scenarios"]], e["max_steps"], self.config.border)
+        for k in ("positions", "prev_actions", "steps", "done", "truncated"):
+            setattr(self.env, k, e[k].copy())
+        from ..plan import Plan
+
+        dag = [
+            ds.Demo(_scenario_from_state(d["scenario"]), Plan(d["positions"]), int(d["stage"]))
+            for d in s["dagger_demos"]
+        ]
+        # expert samples grow round by round with per-round seeds: replay the rounds to rebuild them exactly
+        k = 0
+        for n in s["dagger_round_sizes"]:
+            self._add_dagger(dag[k : k + n])
+            self._dagger_round_sizes.append(n)
+            k += n
+        # RNG streams last: nothing above may draw from them
+        self.rng.bit_generator.state = s["rng"]
+        self.torch.set_rng_state(s["torch_rng"])
+        random.setstate(s["python_rng"])
+
+    def save_checkpoint(self) -> None:
+        save_state(self.out / CHECKPOINT, self.state_dict())
+
+    # ------------------------------------------------------------------ logs
+    def _log(self, rec: dict) -> None:
+        with open(self.out / METRICS, "a") as f:
+            f.write(json.dumps(rec) + "\n")
+
+    def _truncate_log(self) -> None:
+        """After a resume, drop log lines written after the checkpoint (they will be produced again)."""
+        p = self.out / METRICS
+        if not p.exists():
+            return
+        keep = [
+            ln for ln in p.read_text().splitlines() if ln.strip() and json.loads(ln).get("update", 0) <= self.updates
+        ]
+        from ..scenario import write_text_atomic
+
+        write_text_atomic(p, "".join(ln + "\n" for ln in keep))
+
+    def write_reports(self) -> None:
+        """metrics.csv and the plots (loss curve as in the paper's Fig. 5, validation success vs updates)."""
+        write_reports(self.out)
+
+    # ------------------------------------------------------------------ main loop
+    def run(self, stop_after: int | None = None) -> dict:
+        """Train until ``config.updates`` (or ``stop_after`` more updates, for tests); export the policy at the end."""
+        from tqdm import tqdm
+
+        c = self.config
+        self._truncate_log()
+        end = c.updates if stop_after is None else min(c.updates, self.updates + stop_after)
+        bar = tqdm(
+            total=c.updates, initial=self.updates, desc=f"train {c.network}", unit="upd", disable=not self.progress
+        )
+        t_last = time.perf_counter()
+        while self.updates < end:
+            rec = self.update()
+            for k, v in rec.items():
+                self._acc.setdefault(k, []).append(v)
+            if self.updates % c.log_every == 0:
+                now = time.perf_counter()
+                self.train_seconds += now - t_last
+                t_last = now
+                row = {"update": self.updates, "stage": self.curriculum.stage}
+                row.update(
+                    {k: float(np.nanmean(v)) if not all(map(math.isnan, v)) else None for k, v in self._acc.items()}
+                )
+                row.update(
+                    eps=self.epsilon(), replay=len(self.replay), env_steps=self.env_steps, episodes=self.episodes
+                )
+                row.update(train_seconds=round(self.train_seconds, 1))
+                self._acc = {}
+                self._log(row)
+                bar.set_postfix(loss=f"{row['loss']:.3f}", acc=f"{row['expert_acc']:.2f}", stage=row["stage"])
+            if c.dagger_every and self.updates % c.dagger_every == 0:
+                n = self.dagger()
+                self._dagger_round_sizes.append(n)
+                self._log({"update": self.updates, "dagger_relabels": n, "expert_samples": len(self.samples)})
+            if self.updates % c.val_every == 0 or self.updates == c.updates:
+                v = self.validate()
+                self._log(v)
+                bar.write(
+                    f"[{self.updates}] stage {v['stage']}: greedy {v['val_greedy']:.2f}, "
+                    f"T={v['val_temperature']:g} {v['val_sampled']:.2f}"
+                    + (f" -> stage {v['new_stage']}" if "advanced" in v else "")
+                )
+            if self.updates % c.checkpoint_every == 0 or self.updates == end:
+                self.train_seconds += time.perf_counter() - t_last
+                t_last = time.perf_counter()
+                self.save_checkpoint()
+                self.write_reports()
+            bar.update(1)
+        bar.close()
+        if self.updates >= c.updates:
+            return self.finish()
+        return {"updates": self.updates}
+
+    def finish(self) -> dict:
+        """Final validation (temperature choice) and the exported policy + summary."""
+        from .export import export_policy
+
+        final = self.final_validation()
+        summary = {
+            "config": self.config.name,
+            "network": self.config.network,
+            "updates": self.updates,
+            "env_steps": self.env_steps,
+            "train_seconds": round(self.train_seconds, 1),
+            "expert_samples": len(self.samples),
+            "base_demos": len(self.demos),
+            "dagger_demos": len(self.dagger_demos),
+            "stage": self.curriculum.stage,
+            "final_validation": final,
+        }
+        export_policy(self, self.out / "policy.pt", final["temperature"], summary)
+        from ..scenario import write_text_atomic
+
+        write_text_atomic(self.out / "summary.json", json.dumps(summary, indent=1) + "\n")
+        self.write_reports()
+        return summary
+
+
+def write_reports(out: str | os.PathLike) -> None:
+    """metrics.csv plus loss.png and validation.png from metrics.jsonl."""
+    out = Path(out)
+    p = out / METRICS
+    if not p.exists():
+        return
+    rows = [json.loads(ln) for ln in p.read_text().splitlines() if ln.strip()]
+    train = [r for r in rows if "loss" in r]
+    val = [r for r in rows if "val_greedy" in r]
+    keys = list(dict.fromkeys(k for r in train for k in r))
+    tmp = out / ".metrics.csv.tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(train)
+    os.replace(tmp, out / "metrics.csv")
+    if val:
+        keys = list(dict.fromkeys(k for r in val for k in r))
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=keys)
+            w.writeheader()
+            w.writerows(val)
+        os.replace(tmp, out / "validation.csv")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if train:
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        u = [r["update"] for r in train]
+        for k, lab in (
+            ("loss", "total  alpha*L1 + beta*L2"),
+            ("l1_ddqn", "L1 Double DQN"),
+            ("l2_supcon", "L2 contrastive"),
+        ):
+            ax.plot(u, [r.get(k) if r.get(k) is not None else np.nan for r in train], label=lab, lw=1)
+        ax.set_xlabel("updates")
+        ax.set_ylabel("loss")
+        ax.set_title("training loss")
+        ax.legend()
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / ".loss.png.tmp.png", dpi=110)
+        os.replace(out / ".loss.png.tmp.png", out / "loss.png")
+        plt.close(fig)
+    if val:
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        u = [r["update"] for r in val]
+        ax.plot(u, [r["val_greedy"] for r in val], "o-", label="greedy (argmax)", ms=3)
+        ax.plot(u, [r["val_sampled"] for r in val], "s-", label=f"softmax T={val[-1]['val_temperature']:g}", ms=3)
+        for r in val:
+            if "advanced" in r:
+                ax.axvline(r["update"], color="grey", ls=":", lw=1)
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlabel("updates")
+        ax.set_ylabel("validation success (current stage)")
+        ax.set_title("validation success (dotted: curriculum advances)")
+        ax.legend()
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / ".validation.png.tmp.png", dpi=110)
+        os.replace(out / ".validation.png.tmp.png", out / "validation.png")
+        plt.close(fig)
