@@ -60,6 +60,7 @@ class ExecutorConfig:
     centre at which a robot still counts as being on that cell.  max_steps: decision-step limit
     (None: the grid world's, 256 / 386).  allow_reverse: a robot that must go the way it faces away
     from drives backwards instead of turning 180 degrees (diff-drive AGVs are bidirectional).
+    check_fit: refuse an AGV too large for the cells (False only to study unsafe footprints).
     """
 
     sim_dt: float = 0.005
@@ -78,6 +79,7 @@ class ExecutorConfig:
     step_timeout: float = 2.0
     max_steps: int | None = None
     allow_reverse: bool = True
+    check_fit: bool = True
 
     def __post_init__(self) -> None:
         for name in ("sim_dt", "control_dt", "record_dt", "settle_position", "settle_heading", "cell_tolerance"):
@@ -125,7 +127,7 @@ class Executor:
         agv = agv or AgvParams()
         if cfg.v_max > agv.max_speed():
             raise InputError(f"v_max {cfg.v_max:g} m/s exceeds what the AGV's wheels allow ({agv.max_speed():g} m/s)")
-        self.scene: Scene = build_scene(scenario, agv, sim_dt=cfg.sim_dt)
+        self.scene: Scene = build_scene(scenario, agv, sim_dt=cfg.sim_dt, check_fit=cfg.check_fit)
         self.agv = agv
         self.model: mujoco.MjModel = self.scene.model
         self.data: mujoco.MjData = self.scene.data

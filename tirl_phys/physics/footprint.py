@@ -65,3 +65,20 @@ def min_clearance(pose: np.ndarray, half_length: float, half_width: float) -> tu
     d = rectangle_distance(cs[i[cand]], cs[j[cand]])
     k = int(np.argmin(d))
     return float(d[k]), (int(i[cand[k]]), int(j[cand[k]]))
+
+
+def perpendicular_follow_clearance(half_length: float, half_width: float, cell: float) -> float:
+    """Smallest signed gap when a follower enters the cell its leader leaves at a right angle.
+
+    Both translate with the same synchronized profile after the leader has turned: at travel s the
+    follower's front is at s - c + a along x, the leader's side at s - a along y, so the gap is
+    closest at mid-step; with g = c - 2 (a + b) it is g / sqrt(2) (corner to corner) when g >= 0, and
+    a penetration of -g / 2 otherwise.  The 2x2 rotation cycle is four such pairs.
+    """
+    g = cell - 2.0 * (half_length + half_width)
+    return g / np.sqrt(2.0) if g >= 0 else g / 2.0
+
+
+def turn_margin(half_length: float, half_width: float, cell: float) -> float:
+    """Distance from the circle an in-place turn sweeps to the cell border (m; negative: it leaves the cell)."""
+    return cell / 2.0 - float(np.hypot(half_length, half_width))

@@ -142,13 +142,18 @@ def _box(body, name: str, center_xy, half_xy, height: float, rgba, group: int, c
     )
 
 
-def build_scene(scenario: Scenario, agv: AgvParams | None = None, sim_dt: float = 0.005) -> Scene:
-    """The MuJoCo scene of ``scenario`` with one ``agv`` per robot (InputError when the AGV does not fit a cell).
+def build_scene(
+    scenario: Scenario, agv: AgvParams | None = None, sim_dt: float = 0.005, check_fit: bool = True
+) -> Scene:
+    """The MuJoCo scene of ``scenario`` with one ``agv`` per robot.
 
     ``sim_dt`` is the physics timestep written into the model (the executor passes its setting).
+    ``check_fit``: refuse (InputError) an AGV whose footprint is not safe on the scenario's cells
+    (:meth:`AgvParams.check_fits`); False only to study unsafe footprints.
     """
     agv = agv or AgvParams()
-    agv.check_fits(scenario.cell_size)
+    if check_fit:
+        agv.check_fits(scenario.cell_size)
     H, W = scenario.shape
     c = scenario.cell_size
     spec = mujoco.MjSpec()
