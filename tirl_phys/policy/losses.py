@@ -49,9 +49,11 @@ def ddqn_loss(
     return F.mse_loss(q_sa, y)
 
 
-def hot_vectors(expert_actions: torch.Tensor, tau: float, num_actions: int = NUM_ACTIONS) -> torch.Tensor:
+def hot_vectors(
+    expert_actions: torch.Tensor, tau: float, num_actions: int = NUM_ACTIONS, dtype: torch.dtype = torch.float32
+) -> torch.Tensor:
     """[B] -> float[B, 5]: 1 - tau at the expert action, -tau elsewhere."""
-    return F.one_hot(expert_actions.long(), num_actions).float() - tau
+    return F.one_hot(expert_actions.long(), num_actions).to(dtype) - tau
 
 
 def supcon_imitation_loss(q: torch.Tensor, expert_actions: torch.Tensor, tau: float) -> torch.Tensor:
@@ -60,7 +62,7 @@ def supcon_imitation_loss(q: torch.Tensor, expert_actions: torch.Tensor, tau: fl
         raise ValueError(f"tau must be > 0 (TIRL uses 0 < tau < 0.2), got {tau}")
     a = expert_actions.long()
     B = q.shape[0]
-    h = hot_vectors(a, tau, q.shape[1]).to(q.dtype)  # [B, 5]
+    h = hot_vectors(a, tau, q.shape[1], q.dtype)  # [B, 5]
     logits = (h @ q.T) / tau  # [B(anchor i), B(sample k)]: sim(h_i, Q_k) / tau
     eye = torch.eye(B, dtype=torch.bool, device=q.device)
     logits = logits.masked_fill(eye, float("-inf"))  # k ranges over A(i) = everyone but i
