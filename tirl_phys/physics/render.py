@@ -227,7 +227,7 @@ def render_video(
     per video second; shadows: off by default (they halve the frame rate on llvmpipe and a
     directional light's shadow map shows acne on small layouts).  Each frame shows the trace row
     at or before its time: robots from ``trace.qpos``, trails from ``trace.pose``, the caption
-    "step s  t = x.xx s".
+    "step s/T  t = x.xx s" (the decision step being executed, 1-based, and the sim time).
     """
     import imageio.v2 as imageio
     from tqdm import tqdm
@@ -246,6 +246,9 @@ def render_video(
     rows = frame_indices(times, fps, speed)  # [F]
     scenario = trace.scenario
     colors = robot_colors(pose.shape[1])
+    # decision steps shown 1-based out of the run's total (step k is being executed at a sample)
+    plan = getattr(trace, "plan", None)
+    total = int(plan.horizon) if plan is not None else int(steps.max(initial=-1)) + 1
 
     vis = model.vis
     saved = (vis.quality.offsamples, vis.quality.shadowsize, vis.global_.offwidth, vis.global_.offheight)
@@ -279,7 +282,9 @@ def render_video(
                 if trails:
                     trail.add_to(renderer.scene, int(k), colors, width_px=max(2.0, height / 160))
                 frame = renderer.render()  # uint8[height, width, 3]
-                writer.append_data(_caption(frame, f"step {steps[k]}   t = {times[k]:6.2f} s", font))
+                writer.append_data(
+                    _caption(frame, f"step {min(steps[k] + 1, total)}/{total}   t = {times[k]:6.2f} s", font)
+                )
         finally:
             writer.close()
         elapsed = time.perf_counter() - t0
