@@ -11,6 +11,7 @@ aside), and so does any number of workers.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import os
 import sys
 from dataclasses import dataclass
@@ -94,9 +95,8 @@ def run_config(solver: SolverSpec, suite: Suite, suite_text: str, opts: EvalOpti
     else:
         pol = build_policy(solver, "main")
         cfg["selection"] = str(getattr(pol, "selection", "")) or None
-        digest = getattr(pol, "metadata", {}).get("weights_sha256")
-        if digest:
-            cfg["weights_sha256"] = digest
+        if solver.kind == "policy":  # a checkpoint replaced between an interruption and --resume is refused
+            cfg["checkpoint_sha256"] = hashlib.sha256(Path(solver.name).read_bytes()).hexdigest()
     return cfg
 
 

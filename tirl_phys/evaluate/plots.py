@@ -107,7 +107,10 @@ def plot(reports: list[tuple[str, dict]], metric: str, ylabel: str, path: str | 
     if metric == "success_rate":
         ax.set_ylim(-0.02, 1.02)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, loc="best")
+    else:  # e.g. no solved case at all: say so rather than draw an empty frame silently
+        ax.text(0.5, 0.5, "no data (no solved cases)", transform=ax.transAxes, ha="center", va="center")
     fig.tight_layout()
     path = Path(path)
     _save(fig, path)
