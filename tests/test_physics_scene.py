@@ -128,6 +128,19 @@ def test_obstacle_boxes_and_walls_cover_their_cells(small_scene):
     np.testing.assert_array_equal(covered, expect)
 
 
+def test_wall_contacts_are_named_by_the_cell_outside_the_map(small_scene):
+    sc, scene = small_scene
+    H, W = sc.shape
+    walls = [g for g in _geom_ids(scene.model, consts.OBSTACLE_PREFIX + "wall")]
+    assert len(walls) == 4
+    top = next(g for g in walls if tuple(scene.rects[scene.geom_rect[g]][:2]) == (-1, -1))
+    x, _ = cell_to_world(np.array([0, 1]), sc.shape, sc.cell_size)
+    assert scene.obstacle_cell(top, np.array([x, H * sc.cell_size + 0.01])) == (-1, 1)
+    right = next(g for g in walls if tuple(scene.rects[scene.geom_rect[g]][2:]) == (W, W))
+    _, y = cell_to_world(np.array([2, W - 1]), sc.shape, sc.cell_size)
+    assert scene.obstacle_cell(right, np.array([W * sc.cell_size + 0.01, y])) == (2, W)
+
+
 def test_grid_lines_lie_on_cell_borders_and_goal_markers_do_not_collide(small_scene):
     sc, scene = small_scene
     m, d = scene.model, scene.data

@@ -18,7 +18,9 @@ of "clean": a collision-free, grid-identical run of a policy that times out is s
     settling: {max: float, mean: float, per_step: [float], unsettled_steps: [int]}
     discrete: {conflicts: [{step, kind: "vertex"|"swap"|"obstacle"|"jump", agents: [int], cell: [r, c]}],
                rule_mismatches: [{step, agents: [int]}],
-               reference: "identical" | "different" | "none", first_difference: int | null}
+               reference: "identical" | "different" | "none", first_difference: int | null,
+               reference_conflicts: [the same conflict records for the reference plan itself; kind "rules":
+                                     a step the rules would resolve differently, cell null]}
     issues: [str]  (why the run is not clean, one line each; empty when clean)
 """
 
@@ -185,7 +187,19 @@ def audit(trace: PhysicsTrace, reference_plan: Plan | None = None) -> Audit:
             f"(first: step {m['step']}, agents {m['agents']})"
         )
     ref_state, diff = "none", None
+    ref_conflicts: list[dict] = []
     if reference_plan is not None:
+        # an illegal reference (e.g. a planner bug) is reported even when the robots could not execute it
+        ref_conflicts = discrete_conflicts(reference_plan, sc.obstacles)
+        if reference_plan.horizon and reference_plan.num_agents == sc.num_agents:
+            ref_conflicts += [
+                {"step": m["step"], "kind": "rules", "agents": m["agents"], "cell": None}
+                for m in rule_mismatches(reference_plan, sc.obstacles, sc.goals)
+            ]
+        for c in ref_conflicts[:2]:
+            issues.append(
+                f"the reference plan itself has a {c['kind']} conflict at step {c['step']}: agents {c['agents']}"
+            )
         diff = first_difference(trace.plan, reference_plan)
         ref_state = "identical" if diff is None else "different"
         if diff is not None:
@@ -232,6 +246,7 @@ def audit(trace: PhysicsTrace, reference_plan: Plan | None = None) -> Audit:
             "rule_mismatches": mismatches,
             "reference": ref_state,
             "first_difference": diff,
+            "reference_conflicts": ref_conflicts,
         },
         "issues": list(issues),
     }

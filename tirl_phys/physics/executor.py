@@ -258,6 +258,7 @@ class Executor:
         self._active: dict[tuple, dict] = {}
         xy = cell_to_world(self.scenario.starts, self.scenario.shape, self.scenario.cell_size)
         self._ref_now = np.concatenate([xy, self._yaw[:, None]], axis=1)  # [N, 3]
+        self._check_contacts()  # robots placed overlapping touch before the first physics step
         self._record()
         self._bar = None
         if progress:
@@ -376,11 +377,7 @@ class Executor:
     def _physics_step(self, ref_now: np.ndarray) -> None:
         m, d = self.model, self.data
         mujoco.mj_step(m, d)
-        # fast path: no chassis box in any contact (wheels/casters on the floor only)
-        if d.ncon and self._watch[d.contact.geom].any():
-            self._scan_contacts()
-        elif self._active:
-            self._close_contacts(set())
+        self._check_contacts()
         if d.time >= self._next_record - 1e-9:
             self._ref_now = ref_now
             self._record()
@@ -397,6 +394,14 @@ class Executor:
         r["clearance"].append(min_clearance(pose, self.agv.half_length, self.agv.half_width)[0])
         r["track_error"].append(np.linalg.norm(pose[:, :2] - self._ref_now[:, :2], axis=1))
         self._next_record += self.config.record_dt
+
+    def _check_contacts(self) -> None:
+        d = self.data
+        # fast path: no chassis box in any contact (wheels/casters on the floor only)
+        if d.ncon and self._watch[d.contact.geom].any():
+            self._scan_contacts()
+        elif self._active:
+            self._close_contacts(set())
 
     def _scan_contacts(self) -> None:
         sc, d = self.scene, self.data
