@@ -49,6 +49,7 @@ class Reproduction:
     video: object | None  # VideoInfo
     recording: Path | None
     wall_s: float
+    timings: dict = dataclasses.field(default_factory=dict)  # wall seconds per phase
 
     @property
     def ok(self) -> bool:
@@ -110,6 +111,7 @@ def reproduce(
 
         gl.require()  # fail before minutes of simulation, not after
     t0 = time.perf_counter()
+    timings = {}
     ex = Executor(scenario)
     if policy is not None:
         trace = ex.run_policy(policy, seed=seed, max_steps=max_steps, progress=progress)
@@ -117,14 +119,18 @@ def reproduce(
     else:
         trace = ex.run_plan(plan, progress=progress)
         reference = plan
+    timings["physics_s"] = time.perf_counter() - t0
     trace = dataclasses.replace(trace, info={**trace.info, "source": source})
+    t = time.perf_counter()
     result = audit(trace, reference)
     out = write_run(out, trace, result)
+    timings["audit_s"] = time.perf_counter() - t
     info = None
     if video:
         from ..physics.render import render_video
 
         width, height = size
+        t = time.perf_counter()
         info = render_video(
             ex.model,
             trace,
@@ -134,14 +140,17 @@ def reproduce(
             speed=speed or video_speed(trace.duration),
             progress=progress,
         )
+        timings["video_s"] = time.perf_counter() - t
     recording = None
     if rerun:
         from ..viz.rerun_log import record
 
         agv = ex.agv
         footprint = (2 * agv.half_length, 2 * agv.half_width, agv.height)
+        t = time.perf_counter()
         recording = record(trace, out / "recording.rrd", application_id="tirl_phys_reproduce", footprint=footprint)
-    return Reproduction(out, trace, result, source, info, recording, time.perf_counter() - t0)
+        timings["rerun_s"] = time.perf_counter() - t
+    return Reproduction(out, trace, result, source, info, recording, time.perf_counter() - t0, timings)
 
 
 def summary(rep: Reproduction) -> str:
@@ -155,7 +164,8 @@ def summary(rep: Reproduction) -> str:
         f"{tr.scenario.summary()}",
         f"source: {rep.source}",
         f"{'SUCCESS' if rep.ok else 'FAILURE'}: {reached}/{tr.num_robots} robots on their goals after "
-        f"{tr.plan.horizon} decision steps, {tr.duration:.1f} s simulated in {rep.wall_s:.1f} s wall",
+        f"{tr.plan.horizon} decision steps, {tr.duration:.1f} s simulated in "
+        f"{rep.timings.get('physics_s', rep.wall_s):.1f} s wall (physics, control and contact scan)",
         f"contacts {r['contacts']['robot_robot']} robot-robot / {r['contacts']['robot_obstacle']} robot-obstacle; "
         f"min clearance {'n/a' if c is None else f'{c * 1000:.1f} mm'}; "
         f"max tracking error {r['tracking']['max_overall'] * 1000:.2f} mm; grid reference {r['discrete']['reference']}",
