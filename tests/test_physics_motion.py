@@ -13,6 +13,7 @@ from tirl_phys.errors import InputError
 from tirl_phys.physics.control import Gains, body_command, tracking_errors, wheel_speeds, wrap_angle, yaw_from_quat
 from tirl_phys.physics.executor import ExecutorConfig
 from tirl_phys.physics.footprint import (
+    box_distance,
     corners,
     min_clearance,
     perpendicular_follow_clearance,
@@ -159,3 +160,13 @@ def test_footprint_analysis_formulas():
         f = corners(np.array([[-0.25, 0.0, 0.0]]), a, b)
         lead = corners(np.array([[0.0, 0.25, math.pi / 2]]), a, b)
         assert rectangle_distance(f, lead)[0] == pytest.approx(perpendicular_follow_clearance(a, b, 0.5), abs=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 100_000), st.floats(0.02, 0.3), st.floats(0.02, 0.3))
+def test_box_distance_equals_the_general_rectangle_distance(seed, a, b):
+    rng = np.random.default_rng(seed)
+    pa = np.column_stack([rng.uniform(0, 1, (20, 2)), rng.uniform(-math.pi, math.pi, 20)])
+    pb = np.column_stack([rng.uniform(0, 1, (20, 2)), rng.uniform(-math.pi, math.pi, 20)])
+    general = rectangle_distance(corners(pa, a, b), corners(pb, a, b))
+    np.testing.assert_allclose(box_distance(pa, pb, a, b), general, atol=1e-12)

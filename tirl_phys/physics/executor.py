@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from dataclasses import dataclass, field
 
 import mujoco
@@ -250,6 +251,8 @@ class Executor:
         self._yaw = np.zeros(N)  # nominal heading of each robot (the scene places them facing +x)
         self._failure = ""
         self._step = 0
+        self._physics_wall = 0.0  # s spent inside mj_step (the rest is control, sensing, logging)
+        self._wall0 = time.perf_counter()
         self._next_record = 0.0
         self._rec = {k: [] for k in ("time", "step", "pose", "ref_pose", "qpos", "clearance", "track_error")}
         self._step_start: list[float] = []
@@ -376,7 +379,9 @@ class Executor:
 
     def _physics_step(self, ref_now: np.ndarray) -> None:
         m, d = self.model, self.data
+        t0 = time.perf_counter()
         mujoco.mj_step(m, d)
+        self._physics_wall += time.perf_counter() - t0
         self._check_contacts()
         if d.time >= self._next_record - 1e-9:
             self._ref_now = ref_now
@@ -468,6 +473,8 @@ class Executor:
             "agv": self.agv.xml,
             "unsettled_steps": unsettled,
             "sim_time": float(self.data.time),
+            "wall_s": time.perf_counter() - self._wall0,
+            "physics_wall_s": self._physics_wall,
         }
         success = not self._failure and bool(np.all(plan.positions[-1] == sc.goals))
         return PhysicsTrace(

@@ -45,6 +45,41 @@ def rectangle_distance(ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
     return np.where(depth > 0, -depth, np.minimum(d1, d2))
 
 
+def box_distance(pa: np.ndarray, pb: np.ndarray, half_length: float, half_width: float) -> np.ndarray:
+    """Signed distance between equal boxes at poses float[P, 3] each -> float[P] (same as :func:`rectangle_distance`).
+
+    Faster than the general routine: each box's corners are expressed in the other's frame from the
+    relative pose; the 4 separating-axis intervals and the vertex-to-box distances both come from those.
+    """
+    a, b = half_length, half_width
+    lx = np.array([a, -a, -a, a])  # corner offsets in a box's own frame
+    ly = np.array([b, b, -b, -b])
+    cb, sb = np.cos(pb[:, 2]), np.sin(pb[:, 2])
+    rx, ry = pa[:, 0] - pb[:, 0], pa[:, 1] - pb[:, 1]
+    tx, ty = (cb * rx + sb * ry)[:, None], (cb * ry - sb * rx)[:, None]  # A's centre in B's frame [P, 1]
+    dth = pa[:, 2] - pb[:, 2]
+    cd, sd = np.cos(dth)[:, None], np.sin(dth)[:, None]
+    ax, ay = tx + cd * lx - sd * ly, ty + sd * lx + cd * ly  # A's corners in B's frame [P, 4]
+    ux, uy = -(cd * tx + sd * ty), -(cd * ty - sd * tx)  # B's centre in A's frame
+    bx, by = ux + cd * lx + sd * ly, uy - sd * lx + cd * ly  # B's corners in A's frame
+    depth = np.minimum.reduce(
+        [
+            np.minimum(ax.max(1), a) - np.maximum(ax.min(1), -a),
+            np.minimum(ay.max(1), b) - np.maximum(ay.min(1), -b),
+            np.minimum(bx.max(1), a) - np.maximum(bx.min(1), -a),
+            np.minimum(by.max(1), b) - np.maximum(by.min(1), -b),
+        ]
+    )  # smallest separating-axis overlap [P]; > 0 on all 4 axes <=> intersecting
+    # disjoint: the closest points include a vertex of one box; vertex-to-box distance in that box's frame
+    dx = np.maximum(np.abs(np.concatenate([ax, bx], 1)) - a, 0.0)  # [P, 8]
+    dy = np.maximum(np.abs(np.concatenate([ay, by], 1)) - b, 0.0)
+    gap = np.sqrt((dx * dx + dy * dy).min(1))
+    return np.where(depth > 0, -depth, gap)
+
+
+_PAIRS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
 def min_clearance(pose: np.ndarray, half_length: float, half_width: float) -> tuple[float, tuple[int, int]]:
     """Smallest signed distance between any two footprints of pose float[N, 3] -> (metres, (i, j)).
 
@@ -55,16 +90,18 @@ def min_clearance(pose: np.ndarray, half_length: float, half_width: float) -> tu
     N = len(pose)
     if N < 2:
         return float("inf"), (-1, -1)
-    i, j = np.triu_indices(N, 1)
-    centre = np.linalg.norm(pose[i, :2] - pose[j, :2], axis=-1)  # [P]
-    r_out = float(np.hypot(half_length, half_width))
-    r_in = float(min(half_length, half_width))
-    upper = centre.min() - 2 * r_in
-    cand = np.flatnonzero(centre - 2 * r_out <= upper)
-    cs = corners(pose, half_length, half_width)  # [N, 4, 2]
-    d = rectangle_distance(cs[i[cand]], cs[j[cand]])
+    if N not in _PAIRS:
+        _PAIRS[N] = np.triu_indices(N, 1)
+    i, j = _PAIRS[N]
+    if len(i) > 8:
+        d2 = (pose[i, 0] - pose[j, 0]) ** 2 + (pose[i, 1] - pose[j, 1]) ** 2  # [P]
+        centre = np.sqrt(d2)
+        upper = centre.min() - 2 * min(half_length, half_width)
+        cand = np.flatnonzero(centre - 2 * float(np.hypot(half_length, half_width)) <= upper)
+        i, j = i[cand], j[cand]
+    d = box_distance(pose[i], pose[j], half_length, half_width)
     k = int(np.argmin(d))
-    return float(d[k]), (int(i[cand[k]]), int(j[cand[k]]))
+    return float(d[k]), (int(i[k]), int(j[k]))
 
 
 def perpendicular_follow_clearance(half_length: float, half_width: float, cell: float) -> float:
