@@ -5,8 +5,9 @@
 
 A row times ``policy.act(obs)`` (greedy) end to end: numpy observation in (bool field as the
 grid backend builds it), actions out, so input conversion and action selection are included.
-Each figure is the best of several timed rounds (each round ~``--seconds``/3 of repeated
-calls), which filters out interference from other jobs on a shared machine.
+Each figure is the best of three timed rounds (each ~``--seconds``/3 of repeated calls) of
+CPU time (process time: with one thread, the work done), with wall time alongside: on a
+shared machine wall time also counts the moments other jobs held the core.
 Targets (issue 6): <= 50 us per agent-step at batch 4096, <= 1 ms per call at batch 1.
 """
 
@@ -32,20 +33,35 @@ TARGET_US_4096 = 50.0
 TARGET_MS_1 = 1.0
 
 
-def time_call(fn, seconds: float, rounds: int = 3) -> float:
-    """Best mean seconds per call over ``rounds`` rounds of ~seconds/rounds each."""
+def time_call(fn, seconds: float, rounds: int = 3) -> tuple[float, float]:
+    """Best mean (wall, CPU) seconds per call over ``rounds`` rounds of ~seconds/rounds each.
+
+    CPU time (``time.process_time``; one thread, so it is the work done) is the figure to read on
+    a shared machine: wall time also counts the moments other jobs held the core.
+    """
     fn()  # warm-up: allocations, ORT arenas, MKL/oneDNN kernel selection
     t0 = time.perf_counter()
     fn()
     once = max(time.perf_counter() - t0, 1e-6)
     n = max(1, int(seconds / rounds / once))
-    best = float("inf")
+    wall = cpu = float("inf")
     for _ in range(rounds):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(n):
             fn()
-        best = min(best, (time.perf_counter() - t0) / n)
-    return best
+        wall = min(wall, (time.perf_counter() - t0) / n)
+        cpu = min(cpu, (time.process_time() - c0) / n)
+    return wall, cpu
+
+
+def multiply_adds(net) -> float:
+    """Multiply-adds of one robot's forward pass (torch's FLOP counter / 2): a contention-free cost figure."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    x = (torch.zeros(1, 6, 9, 9), torch.zeros(1, 5), torch.zeros(1, 2))
+    with FlopCounterMode(display=False) as counter, torch.no_grad():
+        net(*x)
+    return counter.get_total_flops() / 2
 
 
 def subset(obs: Observation, b: int) -> Observation:
@@ -56,15 +72,17 @@ def bench_policy(label: str, policy, backend: str, batches: list[int], seconds: 
     rows = []
     for b in batches:
         o = subset(obs, b)
-        dt = time_call(lambda o=o: policy.act(o), seconds)
+        wall, cpu = time_call(lambda o=o: policy.act(o), seconds)
         rows.append(
             {
                 "network": label,
                 "backend": backend,
                 "batch": b,
-                "ms_per_call": dt * 1e3,
-                "us_per_agent_step": dt / b * 1e6,
-                "agent_steps_per_s": b / dt,
+                "ms_per_call": cpu * 1e3,
+                "us_per_agent_step": cpu / b * 1e6,
+                "agent_steps_per_s": b / cpu,
+                "wall_ms_per_call": wall * 1e3,
+                "wall_us_per_agent_step": wall / b * 1e6,
             }
         )
     return rows
@@ -95,6 +113,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for label, pol in policies:
             params = pol.net.num_parameters()
+            macs = multiply_adds(pol.net)
             got = bench_policy(label, pol, "torch", batches, args.seconds, obs)
             if not args.no_onnx:
                 onnx_path = export_onnx(pol, Path(tmp) / f"{label}.onnx")
@@ -103,6 +122,7 @@ def main() -> None:
                 )
             for r in got:
                 r["parameters"] = params
+                r["multiply_adds"] = macs
             rows += got
 
     meta = {
@@ -114,16 +134,22 @@ def main() -> None:
         print(json.dumps({"meta": meta, "rows": rows}, indent=1))
         return
     print(f"# {meta['machine']}, {args.threads} thread(s), torch {meta['torch']}")
-    print(f"{'network':>8} {'params':>7} {'backend':>11} {'batch':>5} {'ms/call':>9} {'us/agent-step':>13}  target")
+    print("# CPU time per call (best of 3 rounds); wall time in brackets (inflated when other jobs share the cores)")
+    print(
+        f"{'network':>8} {'params':>7} {'MMAC':>5} {'backend':>11} {'batch':>5} {'ms/call':>9} {'us/agent-step':>13} "
+        f"{'(wall us)':>10}  target"
+    )
     for r in rows:
         target = ""
         if r["batch"] == 4096:
             target = "ok" if r["us_per_agent_step"] <= TARGET_US_4096 else f"> {TARGET_US_4096:g} us"
         elif r["batch"] == 1:
             target = "ok" if r["ms_per_call"] <= TARGET_MS_1 else f"> {TARGET_MS_1:g} ms"
+        wall = f"({r['wall_us_per_agent_step']:.1f})"
         print(
-            f"{r['network']:>8} {r['parameters']:>7,} {r['backend']:>11} {r['batch']:>5} "
-            f"{r['ms_per_call']:>9.3f} {r['us_per_agent_step']:>13.1f}  {target}"
+            f"{r['network']:>8} {r['parameters']:>7,} {r['multiply_adds'] / 1e6:>5.2f} {r['backend']:>11} "
+            f"{r['batch']:>5} "
+            f"{r['ms_per_call']:>9.3f} {r['us_per_agent_step']:>13.1f} {wall:>10}  {target}"
         )
 
 

@@ -9,7 +9,7 @@ import torch
 from tirl_phys.generate import random_scenario
 from tirl_phys.grid import BatchGridEnv
 from tirl_phys.observation import Observation
-from tirl_phys.policy import ActionSelection, Policy, PolicyLike, build_network, select_actions
+from tirl_phys.policy import ActionSelection, Policy, PolicyLike, build_network, load, save_checkpoint, select_actions
 from tirl_phys.policy.onnx_export import example_observation
 from tirl_phys.rollout import rollout
 
@@ -91,6 +91,18 @@ def test_chunked_batches_equal_one_pass_and_leading_axes_are_kept(policy):
     )
     np.testing.assert_allclose(policy.q_values(grid), q.reshape(11, 100, 5), atol=1e-5)
     assert policy.act(grid).shape == (11, 100)
+
+
+def test_loaded_policy_runs_a_trace_equal_to_the_module(tmp_path):
+    net = build_network("tirl", seed=4)
+    pol = load(save_checkpoint(tmp_path / "p.pt", net))
+    assert pol.frozen and isinstance(pol._forward, torch.jit.ScriptModule)
+    live = Policy.from_network(net)
+    assert not live.frozen and live._forward is net
+    for batch in (1, 3, 700):  # the traced batch axis is dynamic, chunks included
+        obs = example_observation(batch, seed=batch)
+        np.testing.assert_allclose(pol.q_values(obs), live.q_values(obs), atol=1e-6)
+    assert pol.with_selection(ActionSelection("softmax"))._forward is pol._forward
 
 
 def test_uint8_and_bool_fields_agree(policy):

@@ -9,7 +9,7 @@ import torch
 
 from tirl_phys.errors import InputError
 from tirl_phys.policy import NETWORKS, TirlConfig, build_network, network_names
-from tirl_phys.policy.networks import EncoderBlock, make_config, patchify
+from tirl_phys.policy.networks import EncoderBlock, attention, make_config, patchify
 
 torch.set_num_threads(1)
 
@@ -80,6 +80,13 @@ def test_last_block_shortcut_is_exact():
     blk = EncoderBlock(32, 4, 64)
     t = torch.randn(5, 10, 32)
     assert torch.allclose(blk(t, first_only=True)[:, 0], blk(t)[:, 0], atol=1e-6)
+
+
+def test_attention_matches_the_fused_kernel():
+    q, k, v = torch.randn(3, 4, 10, 16), torch.randn(3, 4, 10, 16), torch.randn(3, 4, 10, 16)
+    assert torch.allclose(attention(q, k, v), torch.nn.functional.scaled_dot_product_attention(q, k, v), atol=1e-6)
+    q = torch.randn(3, 4, 10, 16) * 30  # large logits: the max shift keeps exp finite
+    assert torch.allclose(attention(q, k, v), torch.nn.functional.scaled_dot_product_attention(q, k, v), atol=1e-5)
 
 
 def _permute_patches(field: torch.Tensor, perm: list[int]) -> torch.Tensor:

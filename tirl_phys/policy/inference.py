@@ -7,15 +7,17 @@ actions with its :class:`ActionSelection`.
 
 Speed (see scripts/bench_policy.py): the bool field is converted to float once, straight
 into a reused input buffer (no per-call allocation of the big input); big batches run in
-cache-sized chunks (``INFERENCE_CHUNK``); the network's last
-block computes only the [action] token; attention uses the fused
-``scaled_dot_product_attention``.  The caller chooses torch's thread count
+cache-sized chunks (``INFERENCE_CHUNK``); loaded checkpoints run a TorchScript trace (no Python
+module dispatch per op: halves a single robot's decision time); the network's last
+block computes only the [action] token; attention on CPU writes its 10-key softmax out
+(torch's kernels are slow for rows that short; see ``networks.attention``).  The caller chooses torch's thread count
 (``torch.set_num_threads``); the policy never changes global state.
 """
 
 from __future__ import annotations
 
 import os
+import warnings
 from typing import Any
 
 import numpy as np
@@ -59,6 +61,7 @@ class Policy:
         spec: ObservationSpec | None = None,
         selection: ActionSelection | None = None,
         metadata: dict[str, Any] | None = None,
+        frozen: bool = False,
     ) -> None:
         self.net = net
         self.spec = spec or ObservationSpec()
@@ -67,6 +70,9 @@ class Policy:
         self._rng = np.random.default_rng(self.selection.seed)
         self.chunk = INFERENCE_CHUNK
         self._field_buf = torch.empty(0, CHANNELS, FOV, FOV)  # grows to the largest batch seen
+        #: frozen policies (loaded checkpoints: fixed weights) run a traced graph, live ones the module
+        self.frozen = frozen
+        self._forward = _trace(net) if frozen else net
 
     @classmethod
     def from_network(
@@ -85,7 +91,9 @@ class Policy:
 
     def with_selection(self, selection: ActionSelection) -> Policy:
         """The same network (shared) with another action selection."""
-        return Policy(self.net, self.spec, selection, self.metadata)
+        other = Policy(self.net, self.spec, selection, self.metadata)
+        other.frozen, other._forward = self.frozen, self._forward
+        return other
 
     def _field(self, field: np.ndarray) -> torch.Tensor:
         B = field.shape[0]
@@ -110,11 +118,13 @@ class Policy:
                 dev = next(self.net.parameters()).device  # a trainer's live network may sit on a GPU
                 if dev.type != "cpu":
                     q = self.net(f.to(dev), p.to(dev), x.to(dev)).float().cpu()  # [B, 5]
+                elif f.shape[0] <= self.chunk:
+                    q = self._forward(f, p, x)  # [B, 5]
                 else:
                     q = torch.empty(f.shape[0], NUM_ACTIONS)  # [B, 5]
                     for i in range(0, f.shape[0], self.chunk):
                         j = i + self.chunk
-                        q[i:j] = self.net(f[i:j], p[i:j], x[i:j])
+                        q[i:j] = self._forward(f[i:j], p[i:j], x[i:j])
             finally:
                 if was_training:
                     self.net.train()
@@ -135,4 +145,24 @@ def load(path: str | os.PathLike, selection: ActionSelection | None = None) -> P
     """
     ck = read_checkpoint(path)
     meta = ck.header() | {"path": os.fspath(ck.path), "extra": ck.extra}
-    return Policy(ck.network(), ck.spec, selection or ck.selection, meta)
+    return Policy(ck.network(), ck.spec, selection or ck.selection, meta, frozen=True)
+
+
+def _trace(net: QNetwork):
+    """The network as a TorchScript trace (CPU), or the module itself if tracing is unavailable.
+
+    A trace replays the recorded ops without Python-level module dispatch: at batch 1, where
+    per-op overhead is the whole cost, it halves the time of a decision (~450 -> ~250 us, one
+    thread).  The batch axis stays dynamic (sizes are read from the input at run time).  The
+    trace shares the module's parameter tensors (in-place weight updates show) but bakes in its
+    control flow (eval mode, CPU): hence only for loaded checkpoints, not a trainer's live network.
+    """
+    if next(net.parameters()).device.type != "cpu":
+        return net
+    example = (torch.zeros(2, CHANNELS, FOV, FOV), torch.zeros(2, NUM_ACTIONS), torch.zeros(2, 2))
+    try:
+        with warnings.catch_warnings(), torch.no_grad():
+            warnings.simplefilter("ignore")  # TorchScript's deprecation notice
+            return torch.jit.trace(net.eval(), example, check_trace=False)
+    except Exception:  # tracing is an optimisation only: fall back to the eager module
+        return net

@@ -87,9 +87,13 @@ class TirlConfig:
 
 @dataclass(frozen=True)
 class Res2Config:
-    """Res-2: a ResNet-like CNN in place of the Transformer (full 9x9 resolution, no normalisation layers)."""
+    """Res-2: a ResNet-like CNN in place of the Transformer (full 9x9 resolution, no normalisation layers).
 
-    channels: int = 32  # conv width
+    Defaults are compute-matched to TIRL's (~0.9M vs ~0.6M multiply-adds per robot; 32 channels
+    would cost 3.2M, i.e. ~4x TIRL's inference and training time on these CPUs): 57k parameters.
+    """
+
+    channels: int = 16  # conv width
     blocks: int = 2  # residual blocks (two 3x3 convs each)
     bottleneck: int = 8  # 1x1 conv channels before flattening (8 x 81 = 648 features)
     dim: int = 64  # feature width after the flatten projection
@@ -102,9 +106,12 @@ class Res2Config:
 
 @dataclass(frozen=True)
 class DhcCnnConfig:
-    """DHC-style CNN without communication (DHC used 128 channels and a GRU; scaled down for 2 CPUs)."""
+    """DHC-style CNN without communication (DHC used 128 channels and a GRU; scaled down for 2 CPUs).
 
-    channels: int = 32
+    Defaults: ~0.6M multiply-adds per robot, like TIRL (32 channels: 2.0M); 113k parameters.
+    """
+
+    channels: int = 16
     blocks: int = 2
     bottleneck: int = 16  # DHC's 1x1 conv width (16 x 7 x 7 = 784 features)
     hidden: int = 128
@@ -159,6 +166,21 @@ def patchify(field: torch.Tensor) -> torch.Tensor:
 # --------------------------------------------------------------------------- TIRL
 
 
+def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """softmax(q k^T / sqrt(dh)) v for q [B, H, Tq, dh], k and v [B, H, T, dh] -> [B, H, Tq, dh].
+
+    With 10 tokens on CPU the fused ``scaled_dot_product_attention`` is slow for a full block
+    (measured 8.0 vs 5.1 us per robot, 1 thread: its softmax over rows of 10 dominates), but the
+    faster one for the single-query last block (1.3 vs 2.5 us).  So the softmax is written out
+    for many queries on CPU, and the fused kernel is used otherwise (and on GPUs).  Same maths.
+    """
+    if q.device.type != "cpu" or q.shape[-2] == 1:
+        return F.scaled_dot_product_attention(q, k, v)
+    s = torch.matmul(q, k.transpose(-1, -2)) * (q.shape[-1] ** -0.5)  # [B, H, Tq, T]
+    s = (s - s.amax(dim=-1, keepdim=True)).exp()  # max-shifted: no overflow
+    return torch.matmul(s / s.sum(dim=-1, keepdim=True), v)
+
+
 class EncoderBlock(nn.Module):
     """Pre-norm Transformer block: x + MHSA(LN(x)), then x + MLP(LN(x))."""
 
@@ -187,7 +209,7 @@ class EncoderBlock(nn.Module):
         else:
             qkv = self.qkv(h).view(B, T, 3, H, D // H).permute(2, 0, 3, 1, 4)  # [3, B, H, T, dh]
             q, k, v = qkv[0], qkv[1], qkv[2]
-        a = F.scaled_dot_product_attention(q, k, v)  # [B, H, Tq, dh]
+        a = attention(q, k, v)  # [B, H, Tq, dh]
         a = a.transpose(1, 2).reshape(B, q.shape[2], D)  # [B, Tq, D]
         x = x + self.proj(a)
         return x + self.mlp(self.ln2(x))
