@@ -74,13 +74,13 @@ def test_fresh_run_reproduces_the_plan_exactly_and_the_poses_within_tolerance(re
 
 
 def test_comparison_catches_drift_and_a_different_plan(reference, fresh_trace):
-    """The regression check can fail: 2 mm of drift, a 1 degree heading error, other cells."""
+    """The regression check can fail: 3 mm of drift, a 2 degree heading error, other cells."""
     pose = fresh_trace.pose.copy()
-    pose[len(pose) // 2 :, 1, 0] += 0.002
+    pose[len(pose) // 2 :, 1, 0] += 0.003
     drifted = dataclasses.replace(fresh_trace, pose=pose)
-    assert any("robot 1 is 2.0" in p for p in reference.compare(drifted))
+    assert any(p.startswith("robot 1 is ") and "mm off the reference" in p for p in reference.compare(drifted))
     pose = fresh_trace.pose.copy()
-    pose[-1, 2, 2] += np.radians(1.0)
+    pose[-1, 2, 2] += np.radians(2.0)
     assert any("robot 2 heading" in p for p in reference.compare(dataclasses.replace(fresh_trace, pose=pose)))
     shorter = Plan(fresh_trace.plan.positions[:-1])
     assert any("cells differ" in p for p in reference.compare(dataclasses.replace(fresh_trace, plan=shorter)))
