@@ -33,6 +33,28 @@ def test_agv_params_are_read_from_the_asset():
     assert consts.AGV_XML.is_file() and agv.xml == str(consts.AGV_XML.resolve())
 
 
+def test_drive_wheels_carry_the_load_and_cannot_spin_out():
+    # one robot at rest: the spring-loaded casters leave most of the weight on the drive wheels, so the
+    # wheels' traction (mu * load) exceeds what the actuators can push (torque limit / radius)
+    sc = Scenario(parse_grid(["..."]), [[0, 1]], [[0, 2]], 0.5, "load")
+    scene = build_scene(sc)
+    m, d = scene.model, scene.data
+    for _ in range(200):
+        mujoco.mj_step(m, d)
+    force = np.zeros(6)
+    load = {}
+    for k in range(d.ncon):
+        mujoco.mj_contactForce(m, d, k, force)
+        g = d.contact.geom[k][d.contact.geom[k] != scene.floor_geom][0]
+        load[mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g).split("/", 1)[1]] = force[0]
+    agv = AgvParams()
+    weight = agv.mass * 9.81
+    assert sum(load.values()) == pytest.approx(weight, rel=1e-3)
+    wheels = [load[n] for n in consts.WHEEL_GEOMS]
+    assert sum(wheels) > 0.7 * weight
+    assert min(wheels) * 1.0 > agv.max_wheel_torque / agv.wheel_radius  # friction 1.0 on the wheels
+
+
 def test_footprint_fits_half_metre_cells_and_refuses_smaller():
     agv = AgvParams()
     agv.check_fits(0.5)
@@ -172,6 +194,19 @@ def test_visual_and_collision_geoms_are_separated(small_scene):
             assert m.geom_group[g] == consts.GROUP_COLLISION
     caster = m.geom("agv0/caster_front").id
     assert m.geom_priority[caster] == 1 and m.geom_condim[caster] == 1
+
+
+def test_any_timestep_attaches_without_option_conflicts():
+    import warnings
+
+    sc = Scenario(parse_grid(["..."]), [[0, 0]], [[0, 2]], 0.5, "dt")
+    for dt in (0.002, 0.005):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # MuJoCo reports attach conflicts as UserWarning
+            scene = build_scene(sc, sim_dt=dt)
+            assert scene.model.opt.timestep == dt
+            assert scene.model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+            assert "attach" not in scene.xml.lower()
 
 
 def test_scene_xml_reloads_to_the_same_model(small_scene):

@@ -8,7 +8,6 @@
 -->
 <mujoco model="tirl_agv">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.005" integrator="implicitfast"/>
 
   <default>
     <default class="agv">
@@ -24,9 +23,10 @@
               density="0" rgba="0.2 0.2 0.2 0.4"/>
       </default>
       <default class="caster_collision">
-        <!-- priority 1 makes the caster's own condim 1 (frictionless) win over the floor's condim 3 -->
+        <!-- priority 1 makes the caster's own condim 1 (frictionless) and solref win over the floor's;
+             the softer solref (0.05 s) models spring-loaded casters: the drive wheels carry ~77% of the weight -->
         <geom group="3" type="sphere" contype="1" conaffinity="0" condim="1" priority="1" friction="0 0 0"
-              density="0" rgba="0.2 0.2 0.2 0.4"/>
+              solref="0.05 1" density="0" rgba="0.2 0.2 0.2 0.4"/>
       </default>
       <default class="wheel">
         <!-- armature: motor/gearbox inertia reflected to the wheel; keeps implicitfast from letting a light wheel slip -->

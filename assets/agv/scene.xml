@@ -1,6 +1,8 @@
 <!-- One tirl_agv on a floor, for viewing and quick checks (python -m mujoco.viewer --mjcf assets/agv/scene.xml). -->
 <mujoco model="tirl_agv scene">
   <include file="agv.xml"/>
+  <!-- the settings the executor uses (ExecutorConfig.sim_dt); implicitfast needs the wheel armature -->
+  <option timestep="0.005" integrator="implicitfast"/>
   <visual>
     <headlight diffuse="0.6 0.6 0.6" ambient="0.3 0.3 0.3" specular="0 0 0"/>
     <quality offsamples="0" shadowsize="1024"/>
