@@ -146,3 +146,16 @@ def test_cli_bad_input_exits_2(demos, tmp_path, capsys):
     ck.write_bytes(b"junk")
     assert main(["train", "--config", "tiny", "--out", str(ck.parent), "--demos", str(demos), "--resume"]) == 2
     assert "not a tirl-phys training checkpoint" in capsys.readouterr().err
+
+
+def test_dagger_relabels_and_resume_rebuilds_samples(demos, tmp_path):
+    cfg = load_config("tiny").replace(updates=500, dagger_every=10, dagger_rollouts=2, dagger_states=2, val_every=100)
+    a = Trainer(cfg.replace(checkpoint_every=20), tmp_path, demos, progress=False)
+    base = len(a.samples)
+    a.run(stop_after=20)
+    assert len(a.dagger_demos) > 0 and len(a.samples) > base
+    for d in a.dagger_demos:  # relabels start where the learner was, on the same map and goals, and are valid
+        assert ds.plan_is_valid(d.scenario, d.plan)
+    b = Trainer(cfg.replace(checkpoint_every=20), tmp_path, demos, resume=True, progress=False)
+    for name in ("field", "prev", "position", "label", "stage"):
+        assert np.array_equal(getattr(a.samples, name), getattr(b.samples, name)), name

@@ -25,7 +25,7 @@ def run(args) -> int:
         st = config.stages[s]
         print(
             f"stage {s} (sides {st.sides[0]}-{st.sides[1]}, agents {st.agents[0]}-{st.agents[1]}): "
-            f"{c['solved']} solved, {c['timeout']} timed out, {c['unplaceable']} unplaceable, "
-            f"{c['invalid'] + c['error']} failed; {c['samples']} agent-steps"
+            f"{c['solved']} solved, {c['timeout']} timed out, {c['no_solution']} without solution, "
+            f"{c['unplaceable']} unplaceable, {c['invalid'] + c['error']} failed; {c['samples']} agent-steps"
         )
     return 0

@@ -87,8 +87,13 @@ class Trainer:
         if not resume and ckpt_path.exists():
             raise InputError(f"{ckpt_path} exists: pass --resume to continue that run, or choose another --out")
         state = load_state(ckpt_path) if resume else None
-        if state is not None and state["config"] != config.to_dict():
-            raise InputError(f"{ckpt_path}: the run was started with a different config; resume with the same one")
+        if state is not None:
+            # the total number of updates may change on resume (extend or shorten a run: the cosine LR schedule
+            # is stretched from there); anything else must match
+            saved = {k: v for k, v in state["config"].items() if k != "updates"}
+            if saved != {k: v for k, v in config.to_dict().items() if k != "updates"}:
+                raise InputError(f"{ckpt_path}: the run was started with a different config; resume with the same one")
+            state["config"] = config.to_dict()
 
         # --- seeds (explicit; every stream saved in checkpoints)
         random.seed(config.seed)
