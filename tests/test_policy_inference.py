@@ -67,6 +67,7 @@ def test_policy_act_greedy_and_softmax(policy):
     q = policy.q_values(obs)
     assert q.shape == (50, 5) and q.dtype == np.float32
     np.testing.assert_array_equal(policy.act(obs), np.argmax(q, axis=1))
+    assert policy.deterministic and not policy.with_selection(ActionSelection("softmax")).deterministic
     soft = policy.with_selection(ActionSelection("softmax", 0.05))
     a1, a2 = soft.act(obs, np.random.default_rng(5)), soft.act(obs, np.random.default_rng(5))
     np.testing.assert_array_equal(a1, a2)

@@ -89,6 +89,11 @@ class Policy:
     def name(self) -> str:
         return self.net.name
 
+    @property
+    def deterministic(self) -> bool:
+        """Whether the action is a function of the observation (greedy): evaluators may stop repeating episodes."""
+        return self.selection.mode == "greedy"
+
     def with_selection(self, selection: ActionSelection) -> Policy:
         """The same network (shared) with another action selection."""
         other = Policy(self.net, self.spec, selection, self.metadata)

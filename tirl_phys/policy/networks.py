@@ -29,10 +29,11 @@ it; the patch tokens stay purely perceptual.  The CNNs add (res2) or concatenate
 Defaults (``TirlConfig``): dim 64, depth 2, 4 heads, FFN 256, head 64 -> 109k
 parameters.  The 2-CPU feasibility probe trained this size at ~4.8k samples/s on two
 threads and reached its accuracy plateau (~0.915 expert-action accuracy) after ~0.5M
-samples, while dim 128 / depth 3 trained at 1.3k samples/s for no measured gain; the
-budget is better spent on data coverage and the RL term.  The last block evaluates
-its query, attention output and MLP for the [action] token only (the other tokens'
-outputs are never read), which is exact and cuts inference cost by ~35%.
+samples; dim 128 / depth 3 trains at 1.3k samples/s (3.7x slower) and was not needed,
+so the budget goes to data coverage, DAgger and the RL term instead.  4 heads of 16
+keep each head's key space meaningful at dim 64.  The last block evaluates its query,
+attention output and MLP for the [action] token only (the other tokens' outputs are
+never read), which is exact and cuts the multiply-adds from 1.04M to 0.66M per robot.
 No dropout: the model is small and the data (expert demos, replay) is plentiful.
 """
 

@@ -168,6 +168,10 @@ class OnnxPolicy:
     def border(self) -> str:
         return self.spec.border
 
+    @property
+    def deterministic(self) -> bool:
+        return self.selection.mode == "greedy"
+
     def q_values(self, obs: Observation) -> np.ndarray:
         from .inference import check_observation
 
