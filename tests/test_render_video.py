@@ -122,12 +122,14 @@ def test_video_decodes_to_the_expected_frame_count(scene, tmp_path):
 def test_default_rate_is_real_time_and_settings_are_restored(scene, tmp_path):
     model = scene.model
     before = (model.vis.quality.offsamples, model.vis.quality.shadowsize, model.vis.global_.offwidth)
+    sizes = model.geom_size.copy()
     trace = straight_trace(scene, seconds=1.0, rate=20)  # recorded at 20 Hz: played at 20 fps
     info = render_video(model, trace, tmp_path / "v.mp4", width=640, height=480, progress=False)
     assert (info.fps, info.frames) == (20.0, 21)
     frames = decoded_frames(tmp_path / "v.mp4")
     assert len(frames) == 21 and frames[0].shape == (480, 640, 3)
     assert (model.vis.quality.offsamples, model.vis.quality.shadowsize, model.vis.global_.offwidth) == before
+    assert np.array_equal(model.geom_size, sizes)  # the floor's render spacing is put back
 
 
 def test_trails_and_caption_are_drawn(scene, tmp_path):

@@ -256,6 +256,11 @@ def render_video(
     vis.quality.shadowsize = min(int(vis.quality.shadowsize), 1024)
     vis.global_.offwidth = max(int(vis.global_.offwidth), width)
     vis.global_.offheight = max(int(vis.global_.offheight), height)
+    # MuJoCo draws a plane as a mesh of quads of side size[2]: a 22 m floor at 5 cm is ~200k quads
+    # and costs llvmpipe ~40 ms a frame.  Under flat lighting ~20 quads a side look identical.
+    planes = np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE)
+    plane_spacing = model.geom_size[planes, 2].copy()
+    model.geom_size[planes, 2] = np.maximum(plane_spacing, model.geom_size[planes, :2].max(axis=1) / 10)
     data = mujoco.MjData(model)
     cam = overview_camera(scenario.shape, scenario.cell_size, width / height, float(vis.global_.fovy))
     trail = _Trails(pose[..., :2], spacing=scenario.cell_size / 10, max_segments=MAX_TRAIL_SEGMENTS)
@@ -294,5 +299,6 @@ def render_video(
             renderer.close()
         tmp.unlink(missing_ok=True)
         vis.quality.offsamples, vis.quality.shadowsize, vis.global_.offwidth, vis.global_.offheight = saved
+        model.geom_size[planes, 2] = plane_spacing
     n = len(rows)
     return VideoInfo(frames=n, fps=fps, seconds=n / fps, render_fps=n / max(elapsed, 1e-9), path=str(path))
