@@ -185,3 +185,19 @@ def test_trail_simplification_keeps_bends_and_drops_straight_runs():
         seg = walk[a : b + 1] - walk[a]
         dev = np.abs(chord[0] * seg[:, 1] - chord[1] * seg[:, 0]) / max(np.hypot(*chord), 1e-12)
         assert dev.max() <= 0.02 + 1e-12
+
+
+def test_gl_context_failure_is_a_clean_error(scene, tmp_path, monkeypatch):
+    """E.g. mujoco imported before tirl_phys chose a headless backend: one message, no traceback."""
+    import mujoco
+
+    def broken(*args, **kwargs):
+        raise mujoco.FatalError("gladLoadGL error")
+
+    monkeypatch.setattr(mujoco, "Renderer", broken)
+    trace = straight_trace(scene, seconds=1.0, rate=10)
+    before = scene.model.geom_size.copy()
+    with pytest.raises(InputError, match="gladLoadGL error.*import tirl_phys.physics before mujoco"):
+        render_video(scene.model, trace, tmp_path / "v.mp4", progress=False)
+    assert not (tmp_path / "v.mp4").exists()
+    assert np.array_equal(scene.model.geom_size, before)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
 from . import gl
 
 gl.configure()  # MUJOCO_GL must be set before mujoco is imported
@@ -203,6 +204,20 @@ def _font(height: int):
         return ImageFont.load_default()
 
 
+def _open_renderer(model: mujoco.MjModel, height: int, width: int, max_geom: int) -> mujoco.Renderer:
+    """An offscreen renderer, or an InputError saying why no GL context could be made."""
+    try:
+        return mujoco.Renderer(model, height, width, max_geom=max_geom)
+    except Exception as exc:  # mujoco.FatalError, glfw/EGL/OSMesa errors: all mean "no usable context"
+        backend = os.environ.get("MUJOCO_GL", "unset")
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(
+            f"cannot create an offscreen OpenGL context (MUJOCO_GL={backend}: {first}); MuJoCo fixes its GL "
+            "backend when first imported, so import tirl_phys.physics before mujoco, or set MUJOCO_GL=egl "
+            f"(Debian: {gl.PACKAGES['egl']}) or MUJOCO_GL=osmesa ({gl.PACKAGES['osmesa']})"
+        ) from None
+
+
 def _tmp_beside(path: Path) -> Path:
     # same directory (os.replace stays atomic) and the same suffix (ffmpeg picks the container by it)
     return path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
@@ -269,7 +284,7 @@ def render_video(
     tmp = _tmp_beside(path)
     renderer = None
     try:
-        renderer = mujoco.Renderer(model, height, width, max_geom=model.ngeom + MAX_TRAIL_SEGMENTS + 100)
+        renderer = _open_renderer(model, height, width, max_geom=model.ngeom + MAX_TRAIL_SEGMENTS + 100)
         flags = renderer.scene.flags  # persist across update_scene calls
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(shadows)
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0  # the floor is matte: the pass costs time and shows nothing
