@@ -152,3 +152,28 @@ def test_checkpoint_corruption_is_refused(tmp_path):
         load_state(p)
     with pytest.raises(InputError, match="no such checkpoint"):
         load_state(tmp_path / "missing.pt")
+
+
+def test_curriculum_advances_on_success_or_when_forced():
+    from tirl_phys.train.config import StageConfig
+    from tirl_phys.train.curriculum import Curriculum, stage_batch
+
+    cur = Curriculum(
+        (StageConfig(advance_success=0.8, max_updates=100), StageConfig(advance_success=0.9), StageConfig())
+    )
+    assert cur.update(50, 0.5) is None and cur.stage == 0
+    assert cur.update(60, 0.85) == "success" and (cur.stage, cur.stage_start) == (1, 60)
+    assert cur.update(1000, 0.1) is None  # stage 1 has no update cap
+    assert cur.update(1100, 0.95) == "success" and cur.last
+    assert cur.update(2000, 1.0) is None  # the last stage is never left
+    capped = Curriculum((StageConfig(advance_success=0.99, max_updates=100), StageConfig()))
+    assert capped.update(99, 0.0) is None
+    assert capped.update(100, 0.0) == "forced"
+    clone = Curriculum(capped.stages)
+    clone.load_state_dict(capped.state_dict())
+    assert (clone.stage, clone.stage_start) == (1, 100)
+    # a stage batch shares one side and team size, drawn from the stage's ranges
+    st = StageConfig(sides=(8, 12), agents=(2, 5))
+    scs = stage_batch(st, np.random.default_rng(3), 4, (0.1, 0.3))
+    assert len(scs) == 4 and len({sc.shape for sc in scs}) == 1 and len({sc.num_agents for sc in scs}) == 1
+    assert 8 <= scs[0].shape[0] <= 12 and 2 <= scs[0].num_agents <= 5

@@ -159,3 +159,40 @@ def test_dagger_relabels_and_resume_rebuilds_samples(demos, tmp_path):
     b = Trainer(cfg.replace(checkpoint_every=20), tmp_path, demos, resume=True, progress=False)
     for name in ("field", "prev", "position", "label", "stage"):
         assert np.array_equal(getattr(a.samples, name), getattr(b.samples, name)), name
+
+
+@pytest.mark.slow
+def test_sigkill_loses_at_most_one_checkpoint_interval(demos, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "tirl_phys.cli", "train", "--config", "tiny", "--out", str(out)]
+    cmd += ["--demos", str(demos), "--no-progress"]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    p = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    metrics = out / METRICS
+    deadline = time.time() + 300
+    while time.time() < deadline:  # kill it mid-interval, after the first checkpoint (update 100)
+        rows = [json.loads(x) for x in metrics.read_text().splitlines()] if metrics.exists() else []
+        if any(r.get("update", 0) >= 150 for r in rows):
+            break
+        time.sleep(0.2)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    b = Trainer(load_config("tiny"), out, demos, resume=True, progress=False)
+    assert b.updates in (100, 200)  # the last checkpoint before the kill
+    b.run()
+    ref = tmp_path / "ref"
+    Trainer(load_config("tiny"), ref, demos, progress=False).run()
+
+    def rows(d):
+        return [
+            {k: v for k, v in json.loads(x).items() if k != "train_seconds"}
+            for x in (d / METRICS).read_text().splitlines()
+        ]
+
+    assert rows(out) == rows(ref)

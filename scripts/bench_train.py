@@ -1,0 +1,103 @@
+#!/usr/bin/env python
+"""Training throughput: ODrM* demo generation, expert-sample rebuilding, and updates per network.
+
+    python scripts/bench_train.py [--networks tirl tirl_pe res2] [--updates 20] [--json]
+
+Prints one table (and --json a machine-readable copy).  One torch thread, like the shipped
+trainings.  The update figures include experience collection (one env step of 4 scenarios)
+and both losses at the session config's batch sizes (512 expert + 256 replay samples).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def main(argv=None) -> int:
+    import torch
+
+    from tirl_phys.plan import Plan
+    from tirl_phys.train import Trainer, load_config
+    from tirl_phys.train import dataset as ds
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--networks", nargs="+", default=["tirl", "tirl_pe", "res2"])
+    ap.add_argument("--updates", type=int, default=20, help="timed updates per network (after 5 warm-up)")
+    ap.add_argument("--instances", type=int, default=20, help="demo instances per stage timed")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    session = load_config("session")
+    rows = []
+
+    # ODrM* demos: single process, instances of every session stage
+    for s, st in enumerate(session.stages):
+        specs = ds.instance_specs(session, s)[: args.instances]
+        t0 = time.perf_counter()
+        res = [ds.solve_instance(sp) for sp in specs]
+        dt = time.perf_counter() - t0
+        ok = [r for r in res if r["status"] == ds.SOLVED]
+        steps = sum(r["positions"].shape[0] * r["positions"].shape[1] for r in ok)
+        demos = [
+            ds.Demo(ds.instance_scenario(specs[r["index"]]), Plan(r["positions"]), s) for r in ok
+        ]  # what the trainer loads
+        t1 = time.perf_counter()
+        n = len(ds.build_samples(demos, "wall", 1.0, 0, progress=False))
+        dt2 = time.perf_counter() - t1
+        rows.append(
+            {
+                "what": f"ODrM* demos, stage {s} (sides {st.sides[0]}-{st.sides[1]}, "
+                f"agents {st.agents[0]}-{st.agents[1]})",
+                "rate": f"{len(res) / dt:.1f} inst/s, {steps / dt:.0f} agent-steps/s, solved {len(ok)}/{len(res)}",
+                "rebuild": f"{n / dt2:.0f} samples/s",
+            }
+        )
+
+    # updates: a small demo set of stage 1 shape, session batch sizes
+    with tempfile.TemporaryDirectory() as tmp:
+        for net in args.networks:
+            cfg = session.replace(
+                network=net,
+                stages=(
+                    {"sides": (20, 30), "agents": (8, 16), "demo_instances": 30, "val_side": 25, "val_agents": 16},
+                ),
+                learning_starts=300,
+                demo_workers=1,
+            )
+            tr = Trainer(cfg, os.path.join(tmp, net), os.path.join(tmp, "demos"), progress=False)
+            for _ in range(5):
+                tr.update()
+            t0 = time.perf_counter()
+            for _ in range(args.updates):
+                tr.update()
+            dt = (time.perf_counter() - t0) / args.updates
+            n_par = sum(p.numel() for p in tr.net.parameters())
+            rows.append(
+                {
+                    "what": f"update, {net} ({n_par / 1e3:.0f}k params)",
+                    "rate": f"{1 / dt:.2f} updates/s, {(cfg.batch_expert + cfg.batch_rl) / dt:.0f} samples/s",
+                    "rebuild": "",
+                }
+            )
+    machine = f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, 1 thread"
+    w = max(len(r["what"]) for r in rows)
+    print(f"# bench_train ({machine})")
+    print(f"| {'measure':{w}s} | rate | observation rebuild |")
+    print(f"|{'-' * (w + 2)}|------|------|")
+    for r in rows:
+        print(f"| {r['what']:{w}s} | {r['rate']} | {r['rebuild']} |")
+    if args.json:
+        print(json.dumps({"machine": machine, "rows": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
