@@ -172,7 +172,7 @@ def build_scene(
     world = spec.worldbody
 
     # floor: only wheels and casters touch it (FLOOR_BIT); margin of one cell around the map
-    floor = world.add_geom(
+    world.add_geom(
         name=consts.FLOOR_GEOM,
         type=mujoco.mjtGeom.mjGEOM_PLANE,
         pos=[W * c / 2, H * c / 2, 0.0],
@@ -183,7 +183,6 @@ def build_scene(
         conaffinity=consts.FLOOR_BIT | consts.BODY_BIT,
         group=consts.GROUP_SCENE,
     )
-    del floor
     world.add_light(
         name="sun",
         pos=[W * c / 2, H * c / 2, 10.0],
@@ -232,8 +231,8 @@ def build_scene(
     walls = np.array([[-1, -1, -1, W], [H, H, -1, W], [0, H - 1, -1, -1], [0, H - 1, W, W]], dtype=np.int64)
     all_rects = np.concatenate([rects, walls])
     # Obstacles are spread over static "tile" bodies of TILE x TILE cells: the broadphase then pairs a
-    # robot only with the tiles near it, where one world body holding every box would be tested by
-    # every robot body (measured: collision time 640 -> see bench_physics.py, 80x80 with 64 robots).
+    # robot only with the tiles near it, where one world body holding every box is paired with every
+    # robot body (measured on DHC 80x80 with 64 robots: collision 640 -> 226 us per physics step).
     tiles: dict[tuple[int, int], object] = {}
     rect_geoms = []
     for k, (r0, r1, c0, c1) in enumerate(all_rects.tolist()):
