@@ -14,6 +14,7 @@ from tirl_phys.errors import InputError
 from tirl_phys.policy import (
     ActionSelection,
     ObservationSpec,
+    Policy,
     build_network,
     load,
     network_names,
@@ -57,7 +58,8 @@ def test_round_trip_gives_identical_q_values(tmp_path, name):
             torch.from_numpy(obs.prev_action).float(),
             torch.from_numpy(obs.position).float(),
         ).numpy()
-    np.testing.assert_array_equal(pol.q_values(obs), want)
+    np.testing.assert_array_equal(Policy.from_network(pol.net).q_values(obs), want)  # bit-identical weights
+    np.testing.assert_allclose(pol.q_values(obs), want, rtol=0, atol=1e-6)  # the loaded policy runs a trace
     assert pol.net.name == name and pol.net.config == net.config
 
 
