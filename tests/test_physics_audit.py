@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from tirl_phys.physics.agv import AgvParams
-from tirl_phys.physics.audit import audit, discrete_conflicts, first_difference, rule_mismatches, write_run
+from tirl_phys.physics.audit import (
+    audit,
+    discrete_conflicts,
+    first_difference,
+    joint_moves,
+    rule_mismatches,
+    write_run,
+)
 from tirl_phys.physics.consts import AGV_XML
 from tirl_phys.physics.executor import Executor, ExecutorConfig
 from tirl_phys.physics.footprint import perpendicular_follow_clearance
@@ -174,3 +181,29 @@ def test_first_difference():
     assert first_difference(a, a) is None
     assert first_difference(a, P([[0, 0]], [[0, 1]])) == 2
     assert first_difference(a, P([[0, 1]], [[0, 1]], [[0, 2]])) == 0
+
+
+def test_joint_moves_classifies_follows_and_rotations():
+    chain = P([[0, 2], [0, 1], [0, 0]], [[0, 3], [0, 2], [0, 1]])
+    assert joint_moves(chain) == [
+        {"step": 0, "kind": "straight", "follower": 1, "leader": 0},
+        {"step": 0, "kind": "straight", "follower": 2, "leader": 1},
+    ]
+    corner = P([[2, 2], [2, 1]], [[1, 2], [2, 2]])
+    assert joint_moves(corner) == [{"step": 0, "kind": "right-angle", "follower": 1, "leader": 0}]
+    rotation = P([[1, 1], [1, 2], [2, 2], [2, 1]], [[1, 2], [2, 2], [2, 1], [1, 1]])
+    found = joint_moves(rotation)
+    assert sum(m["kind"] == "right-angle" for m in found) == 4
+    assert {"step": 0, "kind": "rotation", "agents": [0, 1, 2, 3]} in found
+    assert joint_moves(P([[0, 0], [0, 2]], [[0, 1], [0, 3]])) == []  # side by side, nobody follows
+
+
+def test_the_audit_shows_the_clearance_of_right_angle_follows():
+    sc = Scenario(OPEN, [[1, 1], [1, 2], [2, 2], [2, 1]], [[1, 2], [2, 2], [2, 1], [1, 1]], 0.5, "rot")
+    plan = P(sc.starts.tolist(), sc.goals.tolist())
+    result = audit(Executor(sc).run_plan(plan), plan)
+    jm = result.to_dict()["joint_moves"]
+    assert (jm["right_angle_follows"], jm["rotation_cycles"], jm["straight_follows"]) == (4, 1, 0)
+    expect = perpendicular_follow_clearance(0.12, 0.10, 0.5)
+    assert jm["min_clearance_in_right_angle_steps"] == pytest.approx(expect, abs=0.003)
+    assert result.clean and "4 right-angle follows, 1 rotations" in result.verdict()

@@ -21,6 +21,10 @@ of "clean": a collision-free, grid-identical run of a policy that times out is s
                reference: "identical" | "different" | "none", first_difference: int | null,
                reference_conflicts: [the same conflict records for the reference plan itself; kind "rules":
                                      a step the rules would resolve differently, cell null]}
+    joint_moves: {straight_follows: int, right_angle_follows: int, rotation_cycles: int,
+                  min_clearance_in_right_angle_steps: float | null (clearance over the steps that had a
+                  right-angle follow or a rotation: the footprint-critical DHC joint moves),
+                  events: [{step, kind: "straight"|"right-angle", follower, leader} | {step, kind: "rotation", agents}]}
     issues: [str]  (why the run is not clean, one line each; empty when clean)
 """
 
@@ -66,6 +70,12 @@ class Audit:
             f"min clearance {'n/a' if c is None else f'{c * 1000:.1f} mm'}, "
             f"max track error {r['tracking']['max_overall'] * 1000:.1f} mm, grid reference {r['discrete']['reference']}"
         )
+        jm = r["joint_moves"]
+        if jm["right_angle_follows"] or jm["rotation_cycles"]:
+            figures += (
+                f"; {jm['right_angle_follows']} right-angle follows, {jm['rotation_cycles']} rotations "
+                f"(min clearance {jm['min_clearance_in_right_angle_steps'] * 1000:.1f} mm)"
+            )
         if self.clean:
             return f"CLEAN: {figures}"
         more = f" (+{len(self.issues) - 2} more)" if len(self.issues) > 2 else ""
@@ -98,6 +108,40 @@ def discrete_conflicts(plan: Plan, obstacles: np.ndarray) -> list[dict]:
             j = where.get(tuple(b[i]))
             if j is not None and j > i and np.array_equal(b[j], a[i]):
                 out.append({"step": t, "kind": "swap", "agents": [int(i), j], "cell": b[i].tolist()})
+    return out
+
+
+def joint_moves(plan: Plan) -> list[dict]:
+    """Per step, the robots that enter a cell another robot leaves in the same step (DHC allows it).
+
+    Returns [{step, kind: "straight" | "right-angle", follower, leader}] plus one
+    {step, kind: "rotation", agents: [...]} per cycle of such follows (e.g. 4 robots around a 2x2 block).
+    These are the joint moves whose physical safety depends on the footprint (README "Footprint").
+    """
+    out: list[dict] = []
+    pos = plan.positions
+    for t in range(plan.horizon):
+        a, b = pos[t], pos[t + 1]
+        d = b - a  # [N, 2]
+        moved = np.abs(d).sum(-1) == 1
+        source = {tuple(a[j]): int(j) for j in np.flatnonzero(moved)}
+        follows: dict[int, int] = {}
+        for i in np.flatnonzero(moved):
+            j = source.get(tuple(b[i]))
+            if j is None or j == i:
+                continue
+            follows[int(i)] = j
+            kind = "straight" if np.array_equal(d[i], d[j]) else "right-angle"
+            out.append({"step": t, "kind": kind, "follower": int(i), "leader": j})
+        seen: set[int] = set()
+        for start in follows:
+            path, i = [], start
+            while i in follows and i not in seen and i not in path:
+                path.append(i)
+                i = follows[i]
+            if i == start and len(path) >= 3:
+                out.append({"step": t, "kind": "rotation", "agents": sorted(path)})
+            seen.update(path)
     return out
 
 
@@ -207,6 +251,12 @@ def audit(trace: PhysicsTrace, reference_plan: Plan | None = None) -> Audit:
     if trace.failure:
         issues.append(f"run stopped: {trace.failure}")
 
+    # joint moves whose safety depends on the footprint, and the clearance they actually had
+    moves = joint_moves(trace.plan)
+    tight_steps = sorted({m["step"] for m in moves if m["kind"] != "straight"})
+    in_tight = np.isin(trace.step, tight_steps)
+    tight_clearance = float(trace.clearance[in_tight].min()) if in_tight.any() else None
+
     clean = not issues
     report = {
         "version": AUDIT_VERSION,
@@ -247,6 +297,13 @@ def audit(trace: PhysicsTrace, reference_plan: Plan | None = None) -> Audit:
             "reference": ref_state,
             "first_difference": diff,
             "reference_conflicts": ref_conflicts,
+        },
+        "joint_moves": {
+            "straight_follows": sum(m["kind"] == "straight" for m in moves),
+            "right_angle_follows": sum(m["kind"] == "right-angle" for m in moves),
+            "rotation_cycles": sum(m["kind"] == "rotation" for m in moves),
+            "min_clearance_in_right_angle_steps": tight_clearance,
+            "events": moves,
         },
         "issues": list(issues),
     }
