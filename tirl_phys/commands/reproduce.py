@@ -165,7 +165,7 @@ def summary(rep: Reproduction) -> str:
         f"source: {rep.source}",
         f"{'SUCCESS' if rep.ok else 'FAILURE'}: {reached}/{tr.num_robots} robots on their goals after "
         f"{tr.plan.horizon} decision steps, {tr.duration:.1f} s simulated in "
-        f"{rep.timings.get('physics_s', rep.wall_s):.1f} s wall (physics, control and contact scan)",
+        f"{rep.timings.get('physics_s', rep.wall_s):.1f} s wall",
         f"contacts {r['contacts']['robot_robot']} robot-robot / {r['contacts']['robot_obstacle']} robot-obstacle; "
         f"min clearance {'n/a' if c is None else f'{c * 1000:.1f} mm'}; "
         f"max tracking error {r['tracking']['max_overall'] * 1000:.2f} mm; grid reference {r['discrete']['reference']}",
@@ -387,8 +387,13 @@ def run(args) -> int:
                 else " (the shipped policy; pass --policy CKPT, or --solver odrmstar to run the expert)"
             )
             raise InputError(f"policy file {path} not found{hint}")
+        import torch
+
         from ..policy import load
 
+        # a decision is one forward pass over 3 observations: extra threads only contend (10x slower
+        # on a busy 2-core machine than one thread)
+        torch.set_num_threads(1)
         policy = load(path)
         source = f"policy {path} (sha256 {sha256_file(path)[:12]})"
     rep = reproduce(
