@@ -3,8 +3,10 @@
     python scripts/bench_policy.py [--json] [--networks tirl,res2] [--batches 1,64,4096] [--seconds 1.0]
     python scripts/bench_policy.py --checkpoint policies/tirl.pt      # a trained policy instead of fresh weights
 
-A row times ``policy.act(obs)`` (greedy) end to end: numpy observation in (bool field as the
-grid backend builds it), actions out, so input conversion and action selection are included.
+A row times ``policy.act(obs)`` (greedy) end to end on a policy loaded from a checkpoint
+(``tirl_phys.policy.load``: the traced path; ``--eager`` adds the live-module path): numpy
+observation in (bool field as the grid backend builds it), actions out, so input conversion
+and action selection are included.
 Each figure is the best of three timed rounds (each ~``--seconds``/3 of repeated calls) of
 CPU time (process time: with one thread, the work done), with wall time alongside: on a
 shared machine wall time also counts the moments other jobs held the core.
@@ -26,7 +28,15 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import torch  # noqa: E402
 
 from tirl_phys.observation import Observation  # noqa: E402
-from tirl_phys.policy import OnnxPolicy, Policy, build_network, export_onnx, load, network_names  # noqa: E402
+from tirl_phys.policy import (  # noqa: E402
+    OnnxPolicy,
+    Policy,
+    build_network,
+    export_onnx,
+    load,
+    network_names,
+    save_checkpoint,
+)
 from tirl_phys.policy.onnx_export import example_observation  # noqa: E402
 
 TARGET_US_4096 = 50.0
@@ -97,24 +107,26 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=1.5, help="timing budget per row")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--no-onnx", action="store_true", help="skip onnxruntime")
+    ap.add_argument("--eager", action="store_true", help="also time the untraced module (Policy.from_network)")
     args = ap.parse_args()
 
     torch.set_num_threads(args.threads)
     batches = [int(b) for b in args.batches.split(",")]
     obs = example_observation(max(batches), seed=0)
-    policies: list[tuple[str, Policy]] = []
-    for path in args.checkpoint:
-        policies.append((Path(path).stem, load(path)))
-    if not args.checkpoint:
-        for name in args.networks.split(","):
-            policies.append((name, Policy.from_network(build_network(name.strip(), seed=0).eval())))
-
     rows: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
+        # time what users get: a policy loaded from a checkpoint (fresh weights saved first)
+        policies: list[tuple[str, Policy]] = [(Path(p).stem, load(p)) for p in args.checkpoint]
+        if not args.checkpoint:
+            for name in args.networks.split(","):
+                path = save_checkpoint(Path(tmp) / f"{name.strip()}.pt", build_network(name.strip(), seed=0))
+                policies.append((name.strip(), load(path)))
         for label, pol in policies:
             params = pol.net.num_parameters()
             macs = multiply_adds(pol.net)
             got = bench_policy(label, pol, "torch", batches, args.seconds, obs)
+            if args.eager:  # the live-module path (what Policy.from_network gives a trainer)
+                got += bench_policy(label, Policy.from_network(pol.net), "torch-eager", batches, args.seconds, obs)
             if not args.no_onnx:
                 onnx_path = export_onnx(pol, Path(tmp) / f"{label}.onnx")
                 got += bench_policy(
