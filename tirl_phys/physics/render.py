@@ -6,10 +6,12 @@ was audited.  Rendering is headless (EGL or OSMesa, chosen by :mod:`tirl_phys.ph
 before mujoco is imported); a machine without either gets one clean error naming the Debian
 packages to install.
 
-Speed: MuJoCo's default visual quality (4x multisampling, 4096 shadow map) renders 640x480 at
-6-10 fps on Mesa llvmpipe; with ``offsamples=0`` and a 1024 shadow map it is 3-4x faster, so
-the renderer applies those settings to the model for the duration of a render (and restores
-them afterwards).
+Speed on Mesa llvmpipe (CPU) at 640x480: MuJoCo's default quality (4x multisampling, 4096
+shadow map) gives 6-10 fps.  For the duration of a render (restored afterwards) the renderer
+turns multisampling off, caps the shadow map, draws no shadows, reflections or skybox (shadows
+alone halve the rate), coarsens the floor plane's tessellation, and draws trails as GL lines
+through the bends of each path (a few thousand shaded capsules would cost 100s of ms a frame).
+scripts/bench_render.py measures it.
 """
 
 from __future__ import annotations
@@ -267,23 +269,23 @@ def render_video(
 
     vis = model.vis
     saved = (vis.quality.offsamples, vis.quality.shadowsize, vis.global_.offwidth, vis.global_.offheight)
-    vis.quality.offsamples = 0
-    vis.quality.shadowsize = min(int(vis.quality.shadowsize), 1024)
-    vis.global_.offwidth = max(int(vis.global_.offwidth), width)
-    vis.global_.offheight = max(int(vis.global_.offheight), height)
-    # MuJoCo draws a plane as a mesh of quads of side size[2]: a 22 m floor at 5 cm is ~200k quads
-    # and costs llvmpipe ~40 ms a frame.  Under flat lighting ~20 quads a side look identical.
     planes = np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE)
     plane_spacing = model.geom_size[planes, 2].copy()
-    model.geom_size[planes, 2] = np.maximum(plane_spacing, model.geom_size[planes, :2].max(axis=1) / 10)
-    data = mujoco.MjData(model)
-    cam = overview_camera(scenario.shape, scenario.cell_size, width / height, float(vis.global_.fovy))
-    trail = _Trails(pose[..., :2], spacing=scenario.cell_size / 10, max_segments=MAX_TRAIL_SEGMENTS)
-    font = _font(height)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = _tmp_beside(path)
     renderer = None
-    try:
+    try:  # everything below changes the caller's model only until the finally clause
+        vis.quality.offsamples = 0
+        vis.quality.shadowsize = min(int(vis.quality.shadowsize), 1024)
+        vis.global_.offwidth = max(int(vis.global_.offwidth), width)
+        vis.global_.offheight = max(int(vis.global_.offheight), height)
+        # MuJoCo draws a plane as a mesh of quads of side size[2]: a 22 m floor at 5 cm is ~200k quads
+        # and costs llvmpipe ~40 ms a frame.  Under flat lighting ~20 quads a side look identical.
+        model.geom_size[planes, 2] = np.maximum(plane_spacing, model.geom_size[planes, :2].max(axis=1) / 10)
+        data = mujoco.MjData(model)
+        cam = overview_camera(scenario.shape, scenario.cell_size, width / height, float(vis.global_.fovy))
+        trail = _Trails(pose[..., :2], spacing=scenario.cell_size / 10, max_segments=MAX_TRAIL_SEGMENTS)
+        font = _font(height)
         renderer = _open_renderer(model, height, width, max_geom=model.ngeom + MAX_TRAIL_SEGMENTS + 100)
         flags = renderer.scene.flags  # persist across update_scene calls
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(shadows)
