@@ -1,0 +1,93 @@
+"""CBS: equal to a brute-force optimum on tiny maps, valid on benchmark cases, bounded in time."""
+
+import time
+
+import numpy as np
+import pytest
+from test_experts_bruteforce import optimal_soc, tiny_cases
+
+from tirl_phys import Scenario
+from tirl_phys.benchmarks import load_dhc
+from tirl_phys.experts import solve, solve_detailed, validate
+from tirl_phys.experts.cbs import _CBS, _Constraints
+from tirl_phys.experts.lattice import Lattice
+from tirl_phys.scenario import parse_grid
+
+
+@pytest.mark.parametrize("sc", tiny_cases(16, seed=7), ids=lambda sc: sc.name)
+def test_cbs_equals_the_brute_force_optimum(sc):
+    best = optimal_soc(sc)
+    res = solve_detailed(sc, solver="cbs", time_limit=20)
+    if best is None:
+        assert res.status in ("timeout", "no_solution")
+        return
+    assert res.status == "solved"
+    assert validate(sc, res.plan) == []
+    assert res.plan.sum_of_costs() == res.cost == best
+
+
+def test_goal_conflicts_make_an_agent_step_aside_and_pay_for_it():
+    # agent 0 sits on its goal in the middle of agent 1's only way; the bay lets it step aside
+    sc = Scenario(parse_grid(["...", "#.#"]), np.array([[0, 1], [0, 0]]), np.array([[0, 1], [0, 2]]))
+    res = solve_detailed(sc, solver="cbs")
+    assert res.status == "solved" and validate(sc, res.plan) == []
+    assert res.cost == optimal_soc(sc) == 4
+
+
+@pytest.mark.parametrize("size,agents,cases", [(40, 4, range(0, 4)), (40, 8, range(0, 3)), (80, 8, range(0, 1))])
+def test_benchmark_plans_are_valid_and_no_worse_than_odrmstar(size, agents, cases):
+    for k in cases:
+        sc = load_dhc(size, agents)[k]
+        plan = solve(sc, solver="cbs", time_limit=30)
+        assert plan is not None, sc.name
+        assert validate(sc, plan) == []
+        lat = Lattice.build(sc)
+        lb = sum(lat.dist[i][s] for i, s in enumerate(lat.starts))
+        assert plan.sum_of_costs() >= lb
+        odr = solve(sc, time_limit=30)  # any other valid plan costs at least the optimum
+        assert odr is not None and plan.sum_of_costs() <= odr.sum_of_costs()
+
+
+def test_timeout_on_an_unsolvable_corridor_returns_within_the_limit():
+    # CBS cannot prove unsolvability (its constraint tree is infinite): the time limit must stop it
+    sc = Scenario(np.zeros((1, 6), dtype=bool), np.array([[0, 0], [0, 5]]), np.array([[0, 5], [0, 0]]))
+    t0 = time.perf_counter()
+    res = solve_detailed(sc, solver="cbs", time_limit=0.5)
+    assert res.status == "timeout" and res.plan is None
+    assert time.perf_counter() - t0 < 0.75
+
+
+def test_timeout_on_a_crowd_returns_within_the_limit():
+    t0 = time.perf_counter()
+    res = solve_detailed(load_dhc(40, 64)[0], solver="cbs", time_limit=0.5)
+    assert res.status == "timeout"
+    assert time.perf_counter() - t0 < 0.8
+
+
+def test_low_level_respects_vertex_edge_and_goal_constraints():
+    sc = Scenario(parse_grid(["....", "...."]), np.array([[0, 0]]), np.array([[0, 3]]))
+    lat = Lattice.build(sc)
+    cbs = _CBS(lat, time.perf_counter() + 10)
+    W = lat.width
+    goal = lat.goals[0]
+    free = cbs.plan_agent(0, _Constraints(goal=goal), [None])
+    assert free == [0, 1, 2, 3]
+    cons = _Constraints(frozenset({(2, 2)}), frozenset({(0, 1, 1)}), goal=goal)
+    path = cbs.plan_agent(0, cons, [None])
+    assert path[2] != 2 and path[:2] != [0, 1]
+    assert len(path) - 1 == 4  # one step longer
+    late = _Constraints(frozenset({(goal, 6)}), goal=goal)
+    path = cbs.plan_agent(0, late, [None])
+    assert path[-1] == goal and len(path) - 1 == 7  # must arrive after t = 6 and stay
+    assert path[6] != goal and W == 4
+
+
+def test_mdd_levels():
+    sc = Scenario(parse_grid(["...", "..."]), np.array([[0, 0]]), np.array([[1, 2]]))
+    lat = Lattice.build(sc)
+    cbs = _CBS(lat, time.perf_counter() + 10)
+    mdd = cbs.mdd(0, _Constraints(goal=lat.goals[0]), 3)
+    # cells 0 1 2 / 3 4 5: every shortest path from 0 to 5
+    assert mdd == [{0}, {1, 3}, {2, 4}, {5}]
+    constrained = cbs.mdd(0, _Constraints(frozenset({(1, 1)}), goal=lat.goals[0]), 3)
+    assert constrained == [{0}, {3}, {4}, {5}]
