@@ -141,3 +141,14 @@ def test_policy_drives_the_grid_env_and_the_reference_rollout(policy):
     plan2, _ = rollout(sc, soft, 6, np.random.default_rng(9))
     np.testing.assert_array_equal(plan.positions, plan2.positions)
     assert plan.positions.shape == (7, 4, 2)
+
+
+def test_protocol_and_cli_imports_stay_torch_free():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; import tirl_phys.policy; from tirl_phys.policy.base import PolicyLike; "
+        "import tirl_phys.commands.export_onnx; assert 'torch' not in sys.modules, 'torch imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
