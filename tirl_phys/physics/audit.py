@@ -313,14 +313,14 @@ def audit(trace: PhysicsTrace, reference_plan: Plan | None = None) -> Audit:
 
 
 def _footprint(trace: PhysicsTrace) -> tuple[float, float]:
-    """The AGV footprint used by the run (read from its asset; the default AGV when the path is gone)."""
+    """The AGV footprint (half length, half width) the run used: recorded in the trace, else read from its asset."""
+    fp = trace.info.get("agv_footprint")
+    if fp is not None:
+        return float(fp[0]), float(fp[1])
     from .agv import AgvParams
 
     xml = trace.info.get("agv")
-    try:
-        agv = AgvParams(xml) if xml and Path(xml).is_file() else AgvParams()
-    except Exception:  # an asset that no longer compiles: fall back to the default robot
-        agv = AgvParams()
+    agv = AgvParams(xml) if xml and Path(xml).is_file() else AgvParams()
     return agv.half_length, agv.half_width
 
 

@@ -471,6 +471,7 @@ class Executor:
             **info,
             "config": self.config.to_dict(),
             "agv": self.agv.xml,
+            "agv_footprint": [self.agv.half_length, self.agv.half_width],
             "unsettled_steps": unsettled,
             "sim_time": float(self.data.time),
             "wall_s": time.perf_counter() - self._wall0,
