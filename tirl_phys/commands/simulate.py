@@ -35,12 +35,20 @@ def add_arguments(p) -> None:
     p.add_argument("--rerun", action="store_true", help="also write the rerun recording DIR/run.rrd")
     p.add_argument("--seed", type=int, default=0, help="seed of the policy's rng (default 0)")
     p.add_argument(
-        "--max-steps", type=int, default=None, help="decision-step limit (default: 256 up to 40x40, else 386)"
+        "--max-steps",
+        type=int,
+        default=None,
+        help="policy runs: decision-step limit (default: 256 up to 40x40, else 386)",
     )
     p.add_argument("--cell-size", type=float, default=None, help="override the scenario's cell size (m)")
     p.add_argument("--time-limit", type=float, default=10.0, help="planner time limit in seconds (default 10)")
     p.add_argument("--sim-dt", type=float, default=None, help="physics timestep (s, default 0.005)")
-    p.add_argument("--control-dt", type=float, default=None, help="controller period (s, a multiple of --sim-dt)")
+    p.add_argument(
+        "--control-dt",
+        type=float,
+        default=None,
+        help="controller period (s, a whole multiple of --sim-dt; default 0.01, or 2 x --sim-dt)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
