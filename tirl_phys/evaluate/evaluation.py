@@ -154,7 +154,7 @@ def evaluate(
             journal.add_timing(task.run, task.seed, s.map_size, s.agents, len(s.cases), wall)
 
         def on_progress(x: float) -> None:
-            bar.update(x)
+            bar.update(min(x, bar.total - bar.n))  # fractions of cases add up with rounding: never past the end
 
         h = Handler(journal.add, on_progress, on_done)
         try:

@@ -190,16 +190,26 @@ def table(rows: list[dict], with_paper: bool) -> list[str]:
     return lines
 
 
+def _ends_line(rows: list[dict]) -> list[str]:
+    ends: dict[str, int] = defaultdict(int)
+    for r in rows:
+        for e, c in r.get("ends", {}).items():
+            ends[e] += c
+    return ["", "Episodes ended: " + ", ".join(f"{e} {c}" for e, c in ends.items()) + "."] if ends else []
+
+
 def markdown(report: dict) -> str:
     cfg = report.get("config", {})
     with_paper = _is_dhc(report)
     out = [f"# Evaluation: {report['solver']} on {report['suite']}", ""]
     seeds = cfg.get("seeds")
-    if seeds:
+    if seeds and len(seeds) > 1:
         out.append(
-            f"Sampled execution over {len(seeds)} seed(s) {seeds}: each value is the mean, ± the sample "
+            f"Sampled execution over {len(seeds)} seeds {seeds}: each value is the mean over seeds, ± the sample "
             "standard deviation over seeds."
         )
+    elif seeds:
+        out.append(f"Sampled execution, seed {seeds[0]} (pass --seeds K for the mean and spread over K seeds).")
     limits = sorted({r["limit"] for r in report["results"]})
     out.append(
         f"Step limit: {', '.join(map(str, limits))} steps.  "
@@ -208,20 +218,16 @@ def markdown(report: dict) -> str:
     )
     out += ["", "## Results", ""]
     out += table(report["results"], with_paper)
+    out += _ends_line(report["results"])
     if report.get("greedy_results"):
-        out += ["", "## Greedy execution (argmax actions, no sampling)", ""]
+        out += ["", "## Deterministic execution (argmax actions / first-move tie-break, no sampling)", ""]
         out += table(report["greedy_results"], with_paper)
-    ends = defaultdict(int)
-    for r in report["results"]:
-        for e, c in r.get("ends", {}).items():
-            ends[e] += c
-    if ends:
-        out += ["", "How episodes ended (main run): " + ", ".join(f"{e} {c}" for e, c in ends.items()) + "."]
-        if ends.get("repeat"):
-            out.append(
-                "'repeat': a deterministic policy revisited a joint state (all positions and previous "
-                "actions), so it could never succeed; stopped there and counted at the step limit."
-            )
+        out += _ends_line(report["greedy_results"])
+    if any(r.get("ends", {}).get("repeat") for r in report["results"] + report.get("greedy_results", [])):
+        out.append(
+            "'repeat': a deterministic policy revisited a joint state (all positions and previous actions), "
+            "so it could never succeed; stopped there and counted as a failure at the step limit."
+        )
     if with_paper:
         t = table3()
         out += [

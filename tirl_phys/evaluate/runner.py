@@ -72,9 +72,10 @@ def execute(task: Task, emit: Emit) -> float:
             emit("record", rec)
             emit("progress", 1.0)
         return time.perf_counter() - t0
-    policy = build_policy(task.solver, task.run)
+    policy = build_policy(task.solver, task.run)  # once per process (cached); not part of the task's time
     _one_thread()
-    pending = [0.0, time.perf_counter()]
+    t0 = time.perf_counter()
+    pending = [0.0, t0]
 
     def progress(x: float) -> None:
         pending[0] += x

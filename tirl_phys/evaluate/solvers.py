@@ -1,7 +1,8 @@
 """What ``--solver`` names: a learned policy, a planner, or a hand-written baseline.
 
-- ``policy:PATH``: a checkpoint, loaded with :func:`tirl_phys.policy.load`; ``selection`` and
-  ``temperature`` override the action selection stored in it;
+- ``policy:PATH``: a checkpoint, loaded with :func:`tirl_phys.policy.load` (or an ONNX export,
+  ``PATH.onnx``, run by :class:`tirl_phys.policy.OnnxPolicy`); ``selection`` and ``temperature``
+  override the action selection stored in it;
 - ``odrmstar[:EPS]`` (inflation, default 10) and ``cbs``: centralized planners from
   :func:`tirl_phys.experts.solve`, run under a per-case time limit;
 - ``greedy`` and ``random``: the baselines of :mod:`tirl_phys.baselines`.
@@ -106,11 +107,20 @@ def is_deterministic(policy) -> bool:
     return getattr(sel, "mode", sel) == "greedy"
 
 
-@lru_cache(maxsize=8)
-def _checkpoint(path: str):
+def _load(path: str, selection=None):
+    """A checkpoint (``*.pt``: torch) or an ONNX export (``*.onnx``: onnxruntime, one thread)."""
+    if path.lower().endswith(".onnx"):
+        from ..policy.onnx_export import OnnxPolicy
+
+        return OnnxPolicy(path, selection)
     from ..policy import load
 
-    return load(path)
+    return load(path, selection)
+
+
+@lru_cache(maxsize=8)
+def _checkpoint(path: str):
+    return _load(path)
 
 
 @lru_cache(maxsize=16)
@@ -132,7 +142,10 @@ def build_policy(spec: SolverSpec, run: str = "main"):
             changes["temperature"] = float(spec.temperature)
         if run == "greedy":
             changes["mode"] = "greedy"
-        return base.with_selection(dataclasses.replace(sel, **changes)) if changes else base
+        if not changes:
+            return base
+        sel = dataclasses.replace(sel, **changes)
+        return base.with_selection(sel) if hasattr(base, "with_selection") else _load(spec.name, sel)
     raise ValueError(f"{spec.label} is a planner, not a policy")
 
 
