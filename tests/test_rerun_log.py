@@ -123,3 +123,18 @@ def test_recording_without_contacts_or_obstacles_verifies(tmp_path):
     assert subprocess.run([cli, "rrd", "verify", str(path)], capture_output=True, timeout=120).returncode == 0
     rows = chunk_rows(cli, path)
     assert "/world/contacts" not in rows and "/world/map/obstacles" not in rows
+
+
+def test_failed_recording_leaves_no_file(tmp_path):
+    from tirl_phys.viz.rerun_log import record
+
+    trace = synthetic_trace()
+    broken = PhysicsTrace(**{**trace.__dict__, "track_error": np.zeros((3, 3))})  # wrong number of samples
+    with pytest.raises(ValueError, match="track_error"):
+        record(broken, tmp_path / "r.rrd")
+    assert list(tmp_path.iterdir()) == []
+    # a batch rerun itself rejects (here: a contact position with 2 coordinates) raises too, in strict mode
+    bad = trace.contacts[0].__class__(**{**trace.contacts[0].__dict__, "position": (1.0, 2.0)})
+    with pytest.raises(Exception):  # noqa: B017 (rerun raises its own conversion errors)
+        record(PhysicsTrace(**{**trace.__dict__, "contacts": (bad,)}), tmp_path / "r.rrd")
+    assert list(tmp_path.iterdir()) == []

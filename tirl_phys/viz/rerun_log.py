@@ -136,6 +136,15 @@ def record(
     clearance = np.asarray(trace.clearance, dtype=np.float64)  # [K]
     clearance = np.where(np.isfinite(clearance), clearance, np.nan)  # inf (one robot) would flatten the plot
     K, N, _ = pose.shape
+    for name, arr, shape in (
+        ("step", steps, (K,)),
+        ("time", times, (K,)),
+        ("ref_pose", ref, (K, N, 3)),
+        ("track_error", err, (K, N)),
+        ("clearance", clearance, (K,)),
+    ):
+        if arr.shape != shape:
+            raise ValueError(f"trace {name} has shape {arr.shape}, expected {shape} ({K} samples, {N} robots)")
     # entity paths split at "/": a prefixed name such as "agv0/" must stay one path component
     names = [str(n).strip("/").replace("/", "_") for n in (getattr(trace, "robot_names", None) or ())]
     names = names if len(names) == N else [f"robot{i}" for i in range(N)]
@@ -145,6 +154,9 @@ def record(
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.rrd")
     rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
+    complete = False
+    was_strict = rr.strict_mode()
+    rr.set_strict_mode(True)  # a malformed batch must raise, not become a warning and a silently thin file
     try:
         rec.save(tmp)
         rec.send_blueprint(_blueprint(names))
@@ -185,9 +197,13 @@ def record(
 
         _log_plan(rec, trace, names, colors, times)
         _log_contacts(rec, trace.contacts)
+        complete = True
     finally:
+        rr.set_strict_mode(was_strict)
         rec.flush()
-        rec.disconnect()
+        rec.disconnect()  # closes the file sink
+        if not complete:
+            tmp.unlink(missing_ok=True)
     os.replace(tmp, path)
     return path
 
