@@ -4,6 +4,7 @@
     python scripts/train_shipped.py launch  [--config session] [--runs runs]   # demos, then 3 background trainings
     python scripts/train_shipped.py status  [--runs runs]                        # where each run stands
     python scripts/train_shipped.py collect [--config session] [--runs runs]     # policies/*.pt + cards + curves
+    python scripts/train_shipped.py card --network tirl --eval runs/eval_tirl   # DHC results into the card
 
 ``launch`` generates the config's ODrM* demos once (shared by the three runs), then starts
 ``tirl-phys train`` for each network in the background (nohup, one torch thread each, logs
@@ -101,14 +102,46 @@ def collect(args) -> int:
     return 0
 
 
+def card(args) -> int:
+    """Merge a `tirl-phys eval` report (DIR/report.json) into policies/<network>.json as dhc_eval."""
+    from tirl_phys.policy import write_model_card
+
+    if len(args.networks) != 1 or not args.eval:
+        raise SystemExit("card needs exactly one --networks NAME and --eval DIR")
+    net = args.networks[0]
+    rep = json.loads((Path(args.eval) / "report.json").read_text())
+    keep = ("map_size", "agents", "cases", "success_rate", "success_rate_std", "avg_steps_success")
+    keep += ("avg_steps_success_std", "seeds", "limit", "ends")
+
+    def rows(key):
+        return [{k: r[k] for k in keep if k in r} for r in rep.get(key, [])]
+
+    cfg = rep.get("config", {})
+    write_model_card(
+        ROOT / "policies" / f"{net}.pt",
+        dhc_eval={
+            "command": cfg.get("command") or f"tirl-phys eval --solver policy:policies/{net}.pt (see config)",
+            "config": {
+                k: v for k, v in cfg.items() if k in ("suite", "cases", "seeds", "seed", "max_steps", "selection")
+            },
+            "note": "DHC test suite, first N cases per setting (N = 'cases'); never used for training or tuning",
+            "sampled": rows("results"),
+            "greedy": rows("greedy_results"),
+        },
+    )
+    print(f"{net}: dhc_eval merged from {args.eval}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("action", choices=("launch", "status", "collect"))
+    ap.add_argument("action", choices=("launch", "status", "collect", "card"))
+    ap.add_argument("--eval", default=None, help="card: a `tirl-phys eval` output folder")
     ap.add_argument("--config", default="session")
     ap.add_argument("--runs", default=str(ROOT / "runs"))
     ap.add_argument("--networks", nargs="+", default=list(NETWORKS), choices=NETWORKS)
     args = ap.parse_args(argv)
-    return {"launch": launch, "status": status, "collect": collect}[args.action](args)
+    return {"launch": launch, "status": status, "collect": collect, "card": card}[args.action](args)
 
 
 if __name__ == "__main__":
