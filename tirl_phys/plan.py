@@ -31,7 +31,12 @@ class Plan:
         pos = np.asarray(self.positions, dtype=np.int64)
         if pos.ndim != 3 or pos.shape[2] != 2 or pos.shape[0] < 1:
             raise InputError(f"plan positions must have shape [T+1, N, 2], got {pos.shape}")
-        act = action_between(pos[:-1], pos[1:]) if self.actions is None else np.asarray(self.actions, dtype=np.int64)
+        if self.actions is None:
+            act = action_between(pos[:-1], pos[1:])
+        else:  # reshape so that a zero-step plan's [] round-trips through JSON
+            act = np.asarray(self.actions, dtype=np.int64)
+            if act.size == 0:
+                act = act.reshape(pos.shape[0] - 1, pos.shape[1])
         if act.shape != (pos.shape[0] - 1, pos.shape[1]):
             raise InputError(f"plan actions must have shape {(pos.shape[0] - 1, pos.shape[1])}, got {act.shape}")
         for name, arr in (("positions", pos), ("actions", act)):

@@ -59,6 +59,11 @@ class StepResult:
     bounced: np.ndarray
 
 
+def default_max_steps(shape: tuple[int, int]) -> int:
+    """TIRL's step limits: 256 up to 40x40, 386 for larger maps (80x80)."""
+    return 256 if max(shape) <= 40 else 386
+
+
 def action_between(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     """Action that moves ``src`` to ``dst`` (int[..., 2] each); -1 where not a 4-neighbour."""
     d = np.asarray(dst, dtype=np.int64) - np.asarray(src, dtype=np.int64)

@@ -12,13 +12,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..observation import BatchObserver, Observation, heuristic_bits, make_observation
-from ..rules import STAY, step_batch
+from ..rules import STAY, default_max_steps, step_batch
 from ..scenario import Scenario
-
-
-def default_max_steps(shape: tuple[int, int]) -> int:
-    """TIRL's step limits: 256 up to 40x40, 386 for larger maps (80x80)."""
-    return 256 if max(shape) <= 40 else 386
 
 
 class BatchGridEnv:

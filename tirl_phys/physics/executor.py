@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import InputError
 from ..observation import BatchObserver, make_observation
 from ..plan import Plan
-from ..rules import NUM_ACTIONS, action_between, step_batch
+from ..rules import NUM_ACTIONS, action_between, default_max_steps, step_batch
 from ..scenario import Scenario
 from . import consts
 from .agv import AgvParams
@@ -41,11 +41,6 @@ from .frames import ACTION_HEADING, cell_to_world, world_to_cell
 from .motion import Limits, lockstep_duration, min_duration, profile
 from .scene import Scene, build_scene
 from .trace import ContactEvent, PhysicsTrace
-
-
-def default_max_steps(shape: tuple[int, int]) -> int:
-    """The grid world's step limit (README "Grid semantics" 7): 256 up to 40x40, TIRL's 386 above."""
-    return 256 if max(shape) <= 40 else 386
 
 
 @dataclass(frozen=True)
