@@ -58,9 +58,9 @@ def bench(name: str, scenario: Scenario, frames: int, width: int, height: int) -
     scene = build_scene(scenario)
     trace = glide_trace(scene, frames, fps=30)
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         info = render_video(scene.model, trace, Path(tmp) / "v.mp4", width, height, fps=30, progress=False)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         size = (Path(tmp) / "v.mp4").stat().st_size
     return {
         "scene": name,
@@ -70,8 +70,15 @@ def bench(name: str, scenario: Scenario, frames: int, width: int, height: int) -
         "frames": info.frames,
         "render_fps": info.render_fps,
         "wall_s": wall,
+        "cpu_s": cpu,  # all threads (llvmpipe rasterises on several): frames / cpu_s is the unloaded rate per core
+        "frames_per_cpu_s": info.frames / cpu,
         "kbytes": size / 1024,
     }
+
+
+def _agv_cells(sc: Scenario) -> Scenario:
+    """The benchmark files carry 1 m cells; the AGV runs on 0.5 m cells (as scripts/demo_large.py)."""
+    return Scenario(sc.obstacles, sc.starts, sc.goals, 0.5, sc.name)
 
 
 def main() -> None:
@@ -84,21 +91,23 @@ def main() -> None:
     backend = gl.require()
     cases = [
         ("real3", Scenario.load(REAL3)),
-        ("dhc40x40 #0", load_dhc(40, 16)[0]),
-        ("dhc40x40 #0", load_dhc(40, 64)[0]),
+        ("dhc40x40 #0", _agv_cells(load_dhc(40, 16)[0])),
+        ("dhc40x40 #0", _agv_cells(load_dhc(40, 64)[0])),
     ]
     rows = [bench(n, sc, args.frames, args.width, args.height) for n, sc in cases]
     if args.json:
         print(json.dumps({"gl": backend, "rows": rows}, indent=1))
         return
-    print(f"MUJOCO_GL={backend}")
+    print(f"MUJOCO_GL={backend}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     print(
-        f"{'scene':<12} {'robots':>6} {'map':>6} {'resolution':>10} {'frames':>6} {'fps':>6} {'wall s':>7} {'KiB':>6}"
+        f"{'scene':<12} {'robots':>6} {'map':>6} {'resolution':>10} {'frames':>6} {'fps':>6} {'wall s':>7} "
+        f"{'CPU s':>6} {'frames/CPU s':>12} {'KiB':>6}"
     )
     for r in rows:
         print(
             f"{r['scene']:<12} {r['robots']:>6} {r['map']:>6} {r['resolution']:>10} {r['frames']:>6} "
-            f"{r['render_fps']:>6.1f} {r['wall_s']:>7.2f} {r['kbytes']:>6.0f}"
+            f"{r['render_fps']:>6.1f} {r['wall_s']:>7.2f} {r['cpu_s']:>6.2f} {r['frames_per_cpu_s']:>12.1f} "
+            f"{r['kbytes']:>6.0f}"
         )
 
 

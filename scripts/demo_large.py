@@ -99,8 +99,10 @@ def demo(args) -> int:
         "sim_time_s": tr.duration,
         "plan_wall_s": plan_s,
         "physics_wall_s": physics_s,
+        "physics_cpu_s": rep.timings["physics_cpu_s"],
         "real_time_factor": tr.duration / physics_s if physics_s > 0 else None,
         "video_wall_s": rep.timings.get("video_s"),
+        "video_cpu_s": rep.timings.get("video_cpu_s"),
         "video_frames": rep.video.frames if rep.video else None,
         "render_fps": rep.video.render_fps if rep.video else None,
         "contacts_robot_robot": r["contacts"]["robot_robot"],
@@ -120,7 +122,12 @@ def demo(args) -> int:
             ("decision steps", f"{figures['steps']}  (sum of costs {figures['sum_of_costs']})"),
             ("simulated time", f"{tr.duration:.1f} s"),
             ("planning wall time", f"{plan_s:.2f} s"),
-            ("physics wall time", f"{physics_s:.1f} s  (real-time factor {figures['real_time_factor']:.1f}x)"),
+            (
+                "physics wall time",
+                f"{physics_s:.1f} s, CPU {figures['physics_cpu_s']:.1f} s "
+                f"(real-time factor {figures['real_time_factor']:.1f}x wall, "
+                f"{tr.duration / max(figures['physics_cpu_s'], 1e-9):.1f}x CPU)",
+            ),
             (
                 "contacts",
                 f"{figures['contacts_robot_robot']} robot-robot / {figures['contacts_robot_obstacle']} robot-obstacle",
@@ -132,7 +139,8 @@ def demo(args) -> int:
         if rep.video:
             rows.append(
                 ("video", f"{rep.video.frames} frames, {rep.video.seconds:.1f} s; rendered in "
-                 f"{figures['video_wall_s']:.1f} s ({rep.video.render_fps:.1f} fps)")
+                 f"{figures['video_wall_s']:.1f} s wall, {figures['video_cpu_s']:.1f} s CPU "
+                 f"({rep.video.render_fps:.1f} fps)")
             )  # fmt: skip
         for k, v in rows:
             print(f"  {k:<20} {v}")

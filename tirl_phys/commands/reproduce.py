@@ -110,8 +110,8 @@ def reproduce(
         from ..physics import gl
 
         gl.require()  # fail before minutes of simulation, not after
-    t0 = time.perf_counter()
-    timings = {}
+    t0, c0 = time.perf_counter(), time.process_time()
+    timings = {}  # wall seconds per phase, and CPU seconds (all threads) where contention matters
     ex = Executor(scenario)
     if policy is not None:
         trace = ex.run_policy(policy, seed=seed, max_steps=max_steps, progress=progress)
@@ -120,6 +120,7 @@ def reproduce(
         trace = ex.run_plan(plan, progress=progress)
         reference = plan
     timings["physics_s"] = time.perf_counter() - t0
+    timings["physics_cpu_s"] = time.process_time() - c0
     trace = dataclasses.replace(trace, info={**trace.info, "source": source})
     t = time.perf_counter()
     result = audit(trace, reference)
@@ -130,7 +131,7 @@ def reproduce(
         from ..physics.render import render_video
 
         width, height = size
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         info = render_video(
             ex.model,
             trace,
@@ -141,6 +142,7 @@ def reproduce(
             progress=progress,
         )
         timings["video_s"] = time.perf_counter() - t
+        timings["video_cpu_s"] = time.process_time() - c
     recording = None
     if rerun:
         from ..viz.rerun_log import record
