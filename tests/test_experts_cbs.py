@@ -70,14 +70,14 @@ def test_low_level_respects_vertex_edge_and_goal_constraints():
     cbs = _CBS(lat, time.perf_counter() + 10)
     W = lat.width
     goal = lat.goals[0]
-    free = cbs.plan_agent(0, _Constraints(goal=goal), [None])
+    free = cbs.plan_agent(0, _Constraints(goal=goal), [])
     assert free == [0, 1, 2, 3]
     cons = _Constraints(frozenset({(2, 2)}), frozenset({(0, 1, 1)}), goal=goal)
-    path = cbs.plan_agent(0, cons, [None])
+    path = cbs.plan_agent(0, cons, [])
     assert path[2] != 2 and path[:2] != [0, 1]
     assert len(path) - 1 == 4  # one step longer
     late = _Constraints(frozenset({(goal, 6)}), goal=goal)
-    path = cbs.plan_agent(0, late, [None])
+    path = cbs.plan_agent(0, late, [])
     assert path[-1] == goal and len(path) - 1 == 7  # must arrive after t = 6 and stay
     assert path[6] != goal and W == 4
 

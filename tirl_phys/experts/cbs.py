@@ -5,17 +5,20 @@ there forever).  Conflicts are vertex (two agents on one cell at one time, inclu
 agent passing over another's goal after that one has arrived) and swap (two agents
 exchanging cells between t-1 and t), as :mod:`tirl_phys.rules` bounces them.
 
-Improvements over plain CBS (Boyarski et al., ICBS; Felner et al., CG heuristic):
+Improvements over plain CBS (Boyarski et al., ICBS; Felner et al. and Li et al., CBSH/WDG):
 
 * prioritised conflicts: cardinal before semi-cardinal before non-cardinal, read off each
   agent's multi-valued decision diagram (MDD: the cells it can occupy at each time on
   some optimal path under its constraints);
 * bypass: a child with the parent's cost and fewer conflicts gives its path to the
   parent instead of splitting;
-* an admissible high-level heuristic: a matching in the cardinal-conflict graph (every
-  cardinal conflict costs one of its two agents at least one step), evaluated lazily;
-* a low-level space-time A* over (cell, time) whose ties are broken by a conflict
-  avoidance table (fewest conflicts with the other agents' current paths).
+* an admissible high-level heuristic, evaluated lazily when a node is popped: a weighted
+  matching in the graph of agents in cardinal conflict, each edge weighing the extra cost
+  that pair needs (WDG; solved by a node-limited two-agent CBS, or a lower bound of it),
+  with pathmax from parent to child;
+* a low-level space-time A* over (cell, time) whose heuristic also waits out the last
+  constraint on the goal, and whose ties are broken by a conflict avoidance table (fewest
+  conflicts with the other agents' current paths).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from .lattice import Lattice
 from .result import NoSolution, SearchTimeout, SolveResult, plan_from_cells
 
 NAME = "cbs"
+INF = float("inf")
 CARDINAL, SEMI, NON = 0, 1, 2
 
 
@@ -50,14 +54,13 @@ class _Constraints:
 
 
 class _Node:
-    __slots__ = ("paths", "cons", "soc", "mdds", "conflicts", "h", "evaluated", "depth")
+    __slots__ = ("paths", "cons", "soc", "conflicts", "h", "evaluated", "depth")
 
-    def __init__(self, paths, cons, mdds, depth) -> None:
-        self.paths = paths  # list[list[int]]: per agent, flat cells at t = 0..cost
-        self.cons = cons  # list[_Constraints]
+    def __init__(self, paths, cons, depth) -> None:
+        self.paths = paths  # list[list[int]]: per agent of the search, flat cells at t = 0..cost
+        self.cons = cons  # list[_Constraints], aligned with paths
         self.soc = sum(len(p) - 1 for p in paths)
-        self.mdds = mdds  # list[list[set] | None], per agent, valid for its constraints and cost
-        self.conflicts = None
+        self.conflicts = None  # [(class, conflict)], most urgent first
         self.h = 0
         self.evaluated = False
         self.depth = depth
@@ -71,42 +74,55 @@ class _CBS:
         self.expanded = 0  # high-level nodes expanded
         self.low_level = 0  # low-level searches
         self.horizon_pad = lat.height * lat.width
+        self.cells = lat.height * lat.width
+        self.pair_node_limit = 64
+        self._mdds: dict = {}
+        self._pairs: dict = {}
+        self.nbrs = lat.neighbour_table()
 
     def _check_time(self) -> None:
         if time.perf_counter() > self.deadline:
             raise SearchTimeout("time limit reached")
 
     # ------------------------------------------------------------------ low level
-    def plan_agent(self, i: int, cons: _Constraints, paths: list) -> list[int] | None:
-        """Shortest path of agent i under its constraints, ties broken by fewest conflicts with ``paths``."""
+    def plan_agent(self, i: int, cons: _Constraints, others: list) -> list[int] | None:
+        """Shortest path of agent i under its constraints, ties broken by fewest conflicts with ``others``.
+
+        Space-time states are coded as one int, ``t * C + cell`` (C = number of cells), so
+        that the sets and dicts of the search hash ints rather than tuples.
+        """
         self.low_level += 1
         lat = self.lat
+        C = self.cells
         start, goal, dist = lat.starts[i], lat.goals[i], lat.dist[i]
-        vcon, econ = cons.vertex, cons.edge
+        vcon = {t * C + c for c, t in cons.vertex}
+        econ = {(t * C + u) * C + v for u, v, t in cons.edge}
         cap = cons.t_max + 1  # beyond the last constraint, (cell, t) and (cell, t') are the same state
         horizon = cons.t_max + self.horizon_pad
         goal_after = cons.goal_t
         # conflict avoidance table from the other agents' paths
-        occ: dict[tuple[int, int], int] = {}
+        occ: dict[int, int] = {}
         parked: dict[int, int] = {}  # cell -> time from which an agent sits there for good
-        for j, p in enumerate(paths):
-            if j == i or p is None:
-                continue
+        for p in others:
             for t, c in enumerate(p):
-                occ[(c, t)] = occ.get((c, t), 0) + 1
+                k = t * C + c
+                occ[k] = occ.get(k, 0) + 1
             parked[p[-1]] = len(p) - 1
-        nbrs = lat.neighbours
+        nbrs = self.nbrs
         tick = itertools.count()
         # entries: (f, conflicts, -t, tiebreak, cell, t, parent entry id)
-        heap = [(dist[start], 0, 0, next(tick), start, 0, -1)]
+        # h = max(distance, time left until the goal is free for good): a constraint on the goal
+        # at a late time would otherwise make the search sweep every (cell, t) before it
+        earliest = goal_after + 1
+        heap = [(max(dist[start], earliest), 0, 0, next(tick), start, 0, -1)]
         cells: list[int] = []
         parents: list[int] = []
-        closed: set[tuple[int, int]] = set()
-        best: dict[tuple[int, int], int] = {}
+        closed: set[int] = set()
+        best: dict[int, int] = {}
         pops = 0
         while heap:
-            _, nc, negt, _, cell, t, par = heappop(heap)
-            key = (cell, t if t < cap else cap)
+            _, nc, _, _, cell, t, par = heappop(heap)
+            key = (t if t < cap else cap) * C + cell
             if key in closed:
                 continue
             closed.add(key)
@@ -126,20 +142,24 @@ class _CBS:
             nt = t + 1
             if nt > horizon:
                 continue
-            for v in nbrs(cell):
-                if (v, nt) in vcon or (cell, v, nt) in econ:
+            base = nt * C
+            ebase = (t * C + cell) * C + C * C  # edge code of (cell -> v) into time nt, minus v
+            capbase = (nt if nt < cap else cap) * C
+            for v in nbrs[cell]:
+                if base + v in vcon or ebase + v in econ:
                     continue
-                k2 = (v, nt if nt < cap else cap)
+                k2 = capbase + v
                 if k2 in closed:
                     continue
-                c = nc + occ.get((v, nt), 0)
+                c = nc + occ.get(base + v, 0)
                 pt = parked.get(v)
                 if pt is not None and nt >= pt:
                     c += 1
                 if c >= best.get(k2, 1 << 30):
                     continue
                 best[k2] = c
-                heappush(heap, (nt + dist[v], c, -nt, next(tick), v, nt, me))
+                f = nt + dist[v]
+                heappush(heap, (f if f > earliest else earliest, c, -nt, next(tick), v, nt, me))
         return None
 
     def mdd(self, i: int, cons: _Constraints, cost: int) -> list[set[int]]:
@@ -193,83 +213,114 @@ class _CBS:
             prev = here
         return out
 
-    def _mdd_of(self, node: _Node, a: int) -> list[set[int]]:
-        m = node.mdds[a]
+    def _mdd(self, agent: int, cons: _Constraints, cost: int) -> list[set[int]]:
+        key = (agent, cons, cost)  # constraint objects are immutable and shared, hashed by identity
+        m = self._mdds.get(key)
         if m is None:
-            m = node.mdds[a] = self.mdd(a, node.cons[a], len(node.paths[a]) - 1)
+            m = self._mdds[key] = self.mdd(agent, cons, cost)
         return m
 
-    def _cardinal_side(self, node: _Node, a: int, conf: tuple) -> bool:
-        """True when every optimal path of agent a (under its constraints) has this conflict."""
+    def _cardinal_side(self, agent: int, cons: _Constraints, path: list[int], conf: tuple) -> bool:
+        """True when every optimal path of the agent (under its constraints) has this conflict."""
         t, kind = conf[0], conf[1]
-        cost = len(node.paths[a]) - 1
+        cost = len(path) - 1
         if kind == "v":
             if t >= cost:
-                return True  # a already sits on its goal: avoiding it means arriving later
-            m = self._mdd_of(node, a)
-            return len(m[t]) == 1
+                return True  # it already sits on its goal: avoiding the conflict means arriving later
+            return len(self._mdd(agent, cons, cost)[t]) == 1
         if t > cost:
             return False
-        m = self._mdd_of(node, a)
+        m = self._mdd(agent, cons, cost)
         return len(m[t]) == 1 and len(m[t - 1]) == 1
 
-    def classify(self, node: _Node, conf: tuple) -> int:
-        sa = self._cardinal_side(node, conf[2], conf)
-        sb = self._cardinal_side(node, conf[3], conf)
-        return CARDINAL if sa and sb else SEMI if sa or sb else NON
+    def evaluate(self, node: _Node, agents: list[int], wdg: bool) -> None:
+        """Classify the node's conflicts (cardinal first) and set its admissible heuristic h.
 
-    def evaluate(self, node: _Node) -> None:
-        """Conflicts of the node, each classified; h = size of a matching in the cardinal-conflict graph."""
+        h is the weight of a matching in the graph whose edges join agents in a cardinal
+        conflict; an edge weighs the extra cost the pair needs to be conflict-free (its
+        optimum from a small two-agent CBS, or a proven lower bound of it) with ``wdg``,
+        else 1.  Disjoint pairs add up, so a matching never overestimates.
+        """
         confs = self.find_conflicts(node.paths)
-        ranked = sorted(((self.classify(node, c), c[0], k, c) for k, c in enumerate(confs)))
+        ranked = []
+        for k, c in enumerate(confs):
+            a, b = c[2], c[3]
+            sa = self._cardinal_side(agents[a], node.cons[a], node.paths[a], c)
+            sb = self._cardinal_side(agents[b], node.cons[b], node.paths[b], c)
+            ranked.append((CARDINAL if sa and sb else SEMI if sa or sb else NON, c[0], k, c))
+        ranked.sort()
         node.conflicts = [(cls, c) for cls, _, _, c in ranked]
-        used: set[int] = set()
-        h = 0
+        pairs: dict[tuple[int, int], int] = {}
         for cls, c in node.conflicts:
             if cls != CARDINAL:
                 break
-            a, b = c[2], c[3]
+            pairs.setdefault((c[2], c[3]), 1)
+        if wdg:
+            for a, b in pairs:
+                pairs[(a, b)] = self._pair_delta(node, agents, a, b)
+        used: set[int] = set()
+        h = 0
+        for (a, b), w in sorted(pairs.items(), key=lambda kv: -kv[1]):
             if a not in used and b not in used:
                 used.update((a, b))
-                h += 1
+                h += w
         node.h = h
         node.evaluated = True
 
+    def _pair_delta(self, node: _Node, agents: list[int], a: int, b: int) -> float:
+        """Extra cost agents a and b (search-local indices) need to get out of each other's way."""
+        ga, gb = agents[a], agents[b]
+        ca, cb = node.cons[a], node.cons[b]
+        key = (ga, gb, ca, cb)
+        d = self._pairs.get(key)
+        if d is None:
+            pa, pb = node.paths[a], node.paths[b]
+            best = self.search([ga, gb], [ca, cb], [pa, pb], node_limit=self.pair_node_limit, wdg=False)
+            d = self._pairs[key] = best - (len(pa) - 1) - (len(pb) - 1)
+        return d
+
     # ------------------------------------------------------------------ high level
-    def child(self, node: _Node, a: int, con: tuple) -> _Node | None:
+    def child(self, node: _Node, agents: list[int], k: int, con: tuple) -> _Node | None:
         cons = list(node.cons)
-        cons[a] = cons[a].add(con, self.lat.goals[a])
-        path = self.plan_agent(a, cons[a], node.paths)
+        cons[k] = cons[k].add(con, self.lat.goals[agents[k]])
+        others = node.paths[:k] + node.paths[k + 1 :]
+        path = self.plan_agent(agents[k], cons[k], others)
         if path is None:
             return None
         paths = list(node.paths)
-        paths[a] = path
-        mdds = list(node.mdds)
-        mdds[a] = None
-        return _Node(paths, cons, mdds, node.depth + 1)
+        paths[k] = path
+        return _Node(paths, cons, node.depth + 1)
 
-    def solve(self) -> list[list[int]]:
-        n = self.n
-        cons0 = [_Constraints(goal=self.lat.goals[i]) for i in range(n)]
-        paths: list = [None] * n
-        for i in range(n):
-            paths[i] = self.plan_agent(i, cons0[i], paths)
-        root = _Node(paths, cons0, [None] * n, 0)
+    def search(self, agents: list[int], cons: list, paths: list, node_limit: int | None = None, wdg: bool = True):
+        """Best-first search of the constraint tree over ``agents`` from the given root.
+
+        Returns the conflict-free paths; with ``node_limit``, returns the optimal sum of costs,
+        or a lower bound of it (the least f left open) once that many nodes are expanded
+        (inf when the branch is infeasible).
+        """
+        root = _Node(paths, cons, 0)
         tick = itertools.count()
         heap = [(root.soc, 0, 0, next(tick), root)]
+        expanded = 0
         while heap:
             self._check_time()
             f, _, _, _, node = heappop(heap)
             if not node.evaluated:
-                self.evaluate(node)
+                self.evaluate(node, agents, wdg)
                 if not node.conflicts:
-                    return self._padded(node.paths)
-                if node.soc + node.h > f:
-                    heappush(heap, (node.soc + node.h, len(node.conflicts), -node.depth, next(tick), node))
+                    return node.paths if node_limit is None else node.soc
+                f2 = max(f, node.soc + node.h)
+                if f2 > f:
+                    if f2 < INF:
+                        heappush(heap, (f2, len(node.conflicts), -node.depth, next(tick), node))
                     continue
             if not node.conflicts:
-                return self._padded(node.paths)
-            self.expanded += 1
+                return node.paths if node_limit is None else node.soc
+            if node_limit is not None and expanded >= node_limit:
+                return f
+            expanded += 1
+            if node_limit is None:
+                self.expanded += 1
             while True:
                 cls, conf = node.conflicts[0]
                 t, kind, a, b, where = conf
@@ -280,29 +331,46 @@ class _CBS:
                     ca, cb = (u, v, t), (v, u, t)
                 kids = []
                 bypassed = False
-                for agent, con in ((a, ca), (b, cb)):
-                    kid = self.child(node, agent, con)
+                for k, con in ((a, ca), (b, cb)):
+                    kid = self.child(node, agents, k, con)
                     if kid is None:
                         continue
                     if cls != CARDINAL and kid.soc == node.soc:
-                        self.evaluate(kid)
+                        self.evaluate(kid, agents, wdg)
                         if len(kid.conflicts) < len(node.conflicts):
-                            # bypass: the parent adopts the path; its constraints and MDDs stay valid
-                            node.paths[agent] = kid.paths[agent]
-                            self.evaluate(node)
+                            # bypass: the parent adopts the path; its constraints stay valid
+                            node.paths[k] = kid.paths[k]
+                            self.evaluate(node, agents, wdg)
                             bypassed = True
                             break
                     kids.append(kid)
                 if not bypassed:
                     break
                 if not node.conflicts:
-                    return self._padded(node.paths)
+                    return node.paths if node_limit is None else node.soc
                 self._check_time()
             for kid in kids:
-                # unevaluated children enter with h = 0 and are evaluated (and re-queued) when popped
-                pri = kid.soc + kid.h
+                # A child's solutions are a subset of its parent's, so the parent's f bounds it
+                # too (pathmax).  Unevaluated children are evaluated, and re-queued, when popped.
+                pri = max(f, kid.soc + kid.h)
+                if pri >= INF:
+                    continue
                 heappush(heap, (pri, len(kid.conflicts) if kid.evaluated else 1 << 20, -kid.depth, next(tick), kid))
+        if node_limit is not None:
+            return INF
         raise NoSolution("every constraint branch is infeasible")
+
+    def solve(self) -> list[tuple[int, ...]]:
+        n = self.n
+        agents = list(range(n))
+        cons = [_Constraints(goal=self.lat.goals[i]) for i in agents]
+        paths: list = []
+        for i in agents:
+            path = self.plan_agent(i, cons[i], paths)
+            if path is None:
+                raise NoSolution(f"agent {i} cannot reach its goal")
+            paths.append(path)
+        return self._padded(self.search(agents, cons, paths))
 
     @staticmethod
     def _padded(paths: list) -> list[tuple[int, ...]]:

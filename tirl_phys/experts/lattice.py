@@ -87,5 +87,9 @@ class Lattice:
             out = self._nbrs[cell] = tuple(cand)
         return out
 
+    def neighbour_table(self) -> list[tuple[int, ...]]:
+        """``neighbours`` for every cell at once (obstacle cells get an empty tuple)."""
+        return [self.neighbours(c) if f else () for c, f in enumerate(self.free)]
+
     def cell(self, flat: int) -> tuple[int, int]:
         return divmod(flat, self.width)
