@@ -176,7 +176,9 @@ def build_scene(
         name=consts.FLOOR_GEOM,
         type=mujoco.mjtGeom.mjGEOM_PLANE,
         pos=[W * c / 2, H * c / 2, 0.0],
-        size=[W * c / 2 + 2 * c, H * c / 2 + 2 * c, 0.05],
+        # size[2] is the plane's render tessellation spacing: at the cell size, not 5 cm, it is a few
+        # hundred quads instead of ~200k on 40x40 (about 40 ms a frame on llvmpipe)
+        size=[W * c / 2 + 2 * c, H * c / 2 + 2 * c, c],
         rgba=list(FLOOR_RGBA),
         contype=0,
         # BODY_BIT too: a robot knocked over lands on its chassis instead of falling through the floor
