@@ -4,10 +4,17 @@
         [--solvers odrmstar cbs] [--epsilon 10] [--time-limit 10] [--out results.json]
 
 Per setting (map size, agents, solver) over the first K cases of the DHC test set:
-success rate within the limit, median and max wall time over all cases (an unsolved case
+success rate within the limit, median and max time over all cases (an unsolved case
 counts with the time it took to give up), SOC/LB = sum of costs over the sum of
 individual shortest distances (mean over solved cases), mean makespan (solved cases).
 Every returned plan is checked with tirl_phys.experts.validate; an invalid plan is an error.
+
+Times are CPU seconds of the (single-threaded) solver process by default (``--clock cpu``,
+which also measures the limit): on a shared machine that is what the solver takes on one
+dedicated core; the median wall time is reported beside it.  ``--clock wall`` measures both
+in wall-clock seconds.  Cases the solver proves unsolvable (the DHC generator does not
+guarantee joint solvability) are counted separately, and "success" is also given over the
+remaining, solvable cases.
 """
 
 from __future__ import annotations
@@ -36,12 +43,13 @@ def lower_bound(sc) -> int:
     return int(sum(int(d[i, r, c]) for i, (r, c) in enumerate(sc.starts.tolist())))
 
 
-def bench(size: int, agents: int, solver: str, cases: int, epsilon: float, time_limit: float, bar) -> dict:
-    times, socs, makespans, statuses = [], [], [], []
+def bench(size, agents, solver, cases, epsilon, time_limit, clock, bar) -> dict:
+    times, walls, socs, makespans, statuses = [], [], [], [], []
     for sc in load_dhc(size, agents)[:cases]:
         gc.collect()
-        res = solve_detailed(sc, solver=solver, epsilon=epsilon, time_limit=time_limit)
-        times.append(res.elapsed)
+        res = solve_detailed(sc, solver=solver, epsilon=epsilon, time_limit=time_limit, clock=clock)
+        times.append(res.cpu if clock == "cpu" else res.elapsed)
+        walls.append(res.elapsed)
         statuses.append(res.status)
         if res.plan is not None:
             bad = validate(sc, res.plan)
@@ -51,38 +59,46 @@ def bench(size: int, agents: int, solver: str, cases: int, epsilon: float, time_
             socs.append(res.plan.sum_of_costs() / lb if lb else 1.0)
             makespans.append(res.plan.makespan())
         bar.update(1)
-        bar.set_postfix_str(f"{size}x{size}/{agents} {solver}: {res.status} {res.elapsed:.2f}s")
+        bar.set_postfix_str(f"{size}x{size}/{agents} {solver}: {res.status} {times[-1]:.2f}s")
     n = len(times)
+    unsolvable = statuses.count("no_solution")
     return {
         "map_size": size,
         "agents": agents,
         "solver": solver,
         "epsilon": epsilon if solver == "odrmstar" else None,
         "time_limit": time_limit,
+        "clock": clock,
         "cases": n,
         "success": statuses.count("solved") / n,
+        "success_solvable": statuses.count("solved") / (n - unsolvable) if n > unsolvable else None,
         "timeouts": statuses.count("timeout"),
-        "no_solution": statuses.count("no_solution"),
+        "no_solution": unsolvable,
         "median_s": statistics.median(times),
         "max_s": max(times),
+        "median_wall_s": statistics.median(walls),
         "soc_over_lb": float(np.mean(socs)) if socs else None,
         "mean_makespan": float(np.mean(makespans)) if makespans else None,
         "times_s": times,
+        "statuses": statuses,
     }
 
 
 def table(rows: list[dict]) -> str:
+    clock = rows[0]["clock"] if rows else "cpu"
     head = (
-        f"{'map':>6} {'agents':>6} {'solver':>9} {'success':>8} {'median s':>9} {'max s':>8} {'SOC/LB':>7} "
-        f"{'makespan':>9}"
+        f"{'map':>6} {'agents':>6} {'solver':>9} {'cases':>5} {'success':>8} {'(solvable)':>10} {'unsolv.':>7} "
+        f"{'median s':>9} {'max s':>8} {'wall med':>9} {'SOC/LB':>7} {'makespan':>9}"
     )
-    lines = [head]
+    lines = [f"times: {clock} seconds; limit {rows[0]['time_limit'] if rows else '-'} s", head]
     for r in rows:
         soc = f"{r['soc_over_lb']:.3f}" if r["soc_over_lb"] is not None else "-"
         mk = f"{r['mean_makespan']:.1f}" if r["mean_makespan"] is not None else "-"
+        sv = f"{r['success_solvable']:.1%}" if r["success_solvable"] is not None else "-"
         lines.append(
-            f"{r['map_size']:>4}^2 {r['agents']:>6} {r['solver']:>9} {r['success']:>8.0%} {r['median_s']:>9.3f} "
-            f"{r['max_s']:>8.2f} {soc:>7} {mk:>9}"
+            f"{r['map_size']:>4}^2 {r['agents']:>6} {r['solver']:>9} {r['cases']:>5} {r['success']:>8.1%} {sv:>10} "
+            f"{r['no_solution']:>7} {r['median_s']:>9.3f} {r['max_s']:>8.2f} {r['median_wall_s']:>9.3f} "
+            f"{soc:>7} {mk:>9}"
         )
     return "\n".join(lines)
 
@@ -96,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--solvers", nargs="+", default=["odrmstar"], choices=("odrmstar", "cbs"))
     ap.add_argument("--epsilon", type=float, default=10.0, help="ODrM* inflation")
     ap.add_argument("--time-limit", type=float, default=10.0, help="seconds per case")
+    ap.add_argument("--clock", choices=("cpu", "wall"), default="cpu", help="what times and the limit measure")
     ap.add_argument("--out", default=None, help="also write the JSON rows to this file (atomically)")
     args = ap.parse_args(argv)
     if not 1 <= args.cases <= 200:
@@ -104,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     with tqdm(total=len(settings) * args.cases, unit="case", file=sys.stderr, dynamic_ncols=True) as bar:
         for size, agents, solver in settings:
-            rows.append(bench(size, agents, solver, args.cases, args.epsilon, args.time_limit, bar))
+            rows.append(bench(size, agents, solver, args.cases, args.epsilon, args.time_limit, args.clock, bar))
     meta = {"machine": platform.machine(), "python": platform.python_version(), "cpus": os.cpu_count()}
     if args.out:
         write_text_atomic(args.out, json.dumps({"meta": meta, "rows": rows}, indent=1) + "\n")

@@ -29,7 +29,7 @@ from heapq import heappop, heappush
 
 from ..scenario import Scenario
 from .lattice import Lattice
-from .result import NoSolution, SearchTimeout, SolveResult, plan_from_cells
+from .result import CLOCKS, NoSolution, SearchTimeout, SolveResult, plan_from_cells
 
 NAME = "cbs"
 INF = float("inf")
@@ -67,8 +67,9 @@ class _Node:
 
 
 class _CBS:
-    def __init__(self, lat: Lattice, deadline: float) -> None:
+    def __init__(self, lat: Lattice, deadline: float, clock=time.perf_counter) -> None:
         self.lat = lat
+        self.clock = clock
         self.n = len(lat.starts)
         self.deadline = deadline
         self.expanded = 0  # high-level nodes expanded
@@ -81,7 +82,7 @@ class _CBS:
         self.nbrs = lat.neighbour_table()
 
     def _check_time(self) -> None:
-        if time.perf_counter() > self.deadline:
+        if self.clock() > self.deadline:
             raise SearchTimeout("time limit reached")
 
     # ------------------------------------------------------------------ low level
@@ -378,22 +379,29 @@ class _CBS:
         return [tuple(p[t] if t < len(p) else p[-1] for p in paths) for t in range(T)]
 
 
-def solve_cbs(scenario: Scenario, time_limit: float = 10.0) -> SolveResult:
-    """Optimal sum-of-costs plan by CBS; timeouts and failures come back as a status, never an exception."""
-    t0 = time.perf_counter()
+def solve_cbs(scenario: Scenario, time_limit: float = 10.0, clock: str = "wall") -> SolveResult:
+    """Optimal sum-of-costs plan by CBS; timeouts and failures come back as a status, never an exception.
+
+    ``clock``: "wall" or "cpu" seconds for the limit, as in :func:`~.odrmstar.solve_odrmstar`.
+    """
+    t0, c0 = time.perf_counter(), time.process_time()
+    now = CLOCKS[clock]
     lat = Lattice.build(scenario)
-    cbs = _CBS(lat, t0 + time_limit)
+    cbs = _CBS(lat, now() + time_limit, now)
     info = {"time_limit": float(time_limit)}
+    status, reason, cells = "solved", "solved", None
     try:
         cells = cbs.solve()
     except SearchTimeout as exc:
-        el = time.perf_counter() - t0
-        return SolveResult(None, "timeout", f"{exc} after {el:.2f} s", el, cbs.expanded, NAME)
+        status, reason = "timeout", str(exc)
     except NoSolution as exc:
-        el = time.perf_counter() - t0
-        return SolveResult(None, "no_solution", str(exc), el, cbs.expanded, NAME)
-    el = time.perf_counter() - t0
+        status, reason = "no_solution", str(exc)
+    el, cpu = time.perf_counter() - t0, time.process_time() - c0
+    if cells is None:
+        if status == "timeout":
+            reason = f"{reason} after {el:.2f} s" + (f" ({cpu:.2f} s CPU)" if clock == "cpu" else "")
+        return SolveResult(None, status, reason, el, cbs.expanded, NAME, cpu=cpu)
     plan = plan_from_cells(cells, lat.width, NAME, info)
     cost = float(plan.sum_of_costs())
-    plan.info.update(cost=cost, expanded=cbs.expanded, low_level=cbs.low_level, elapsed=el)
-    return SolveResult(plan, "solved", "solved", el, cbs.expanded, NAME, cost)
+    plan.info.update(cost=cost, expanded=cbs.expanded, low_level=cbs.low_level, elapsed=el, cpu=cpu)
+    return SolveResult(plan, "solved", "solved", el, cbs.expanded, NAME, cost, cpu)

@@ -36,7 +36,7 @@ from operator import eq
 
 from ..scenario import Scenario
 from .lattice import Lattice
-from .result import NoSolution, SearchTimeout, SolveResult, plan_from_cells
+from .result import CLOCKS, NoSolution, SearchTimeout, SolveResult, plan_from_cells
 
 INF = float("inf")
 NAME = "odrmstar"
@@ -130,8 +130,9 @@ _STICKY_OD = False
 class _Context:
     """State shared by the top-level planner and all its sub-planners during one call."""
 
-    def __init__(self, lattice: Lattice, eps: float, deadline: float, max_vertices: int) -> None:
+    def __init__(self, lattice: Lattice, eps: float, deadline: float, max_vertices: int, clock=time.perf_counter):
         self.lattice = lattice
+        self.clock = clock
         self.eps = float(eps)
         self.deadline = deadline
         self.max_vertices = max_vertices
@@ -146,7 +147,7 @@ class _Context:
         return p
 
     def check(self) -> None:
-        if time.perf_counter() > self.deadline - _FREE_SECONDS_PER_VERTEX * self.vertices:
+        if self.clock() > self.deadline - _FREE_SECONDS_PER_VERTEX * self.vertices:
             raise SearchTimeout("time limit reached")
 
 
@@ -405,38 +406,42 @@ def solve_odrmstar(
     epsilon: float = 10.0,
     time_limit: float = 10.0,
     max_vertices: int = 3_000_000,
+    clock: str = "wall",
 ) -> SolveResult:
     """Plan with ODrM*; never raises for a hard instance: timeouts and failures come back as a status.
 
-    The cyclic garbage collector is paused during the search: the search graph holds
-    millions of small objects without reference cycles, and full collections over it
-    would cost up to two thirds of the run time.  ``max_vertices`` bounds memory (about
-    1 kB per vertex at 64 robots); running out of it is reported as a timeout.
+    ``clock`` "wall" measures the limit in wall-clock seconds, "cpu" in this process's CPU
+    seconds (benchmarks on a shared machine).  The cyclic garbage collector is paused
+    during the search: the search graph holds millions of small objects without reference
+    cycles, and full collections over it would cost up to two thirds of the run time.
+    ``max_vertices`` bounds memory (about 1 kB per vertex at 64 robots); running out of it
+    is reported as a timeout.
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
+    now = CLOCKS[clock]
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
         status, reason, cells, cost, expanded, width, subplanners = _search(
-            scenario, epsilon, t0 + time_limit, max_vertices
+            scenario, epsilon, now() + time_limit, max_vertices, now
         )
     finally:
         if gc_was_enabled:
             gc.enable()
-    el = time.perf_counter() - t0
+    el, cpu = time.perf_counter() - t0, time.process_time() - c0
     if status != "solved":
         if status == "timeout":
-            reason = f"{reason} after {el:.2f} s"
-        return SolveResult(None, status, reason, el, expanded, NAME)
+            reason = f"{reason} after {el:.2f} s" + (f" ({cpu:.2f} s CPU)" if clock == "cpu" else "")
+        return SolveResult(None, status, reason, el, expanded, NAME, cpu=cpu)
     info = {"epsilon": float(epsilon), "time_limit": float(time_limit), "cost": cost, "expanded": expanded}
-    info.update(elapsed=el, subplanners=subplanners)
+    info.update(elapsed=el, cpu=cpu, subplanners=subplanners)
     plan = plan_from_cells(cells, width, NAME, info)
-    return SolveResult(plan, "solved", "solved", el, expanded, NAME, cost)
+    return SolveResult(plan, "solved", "solved", el, expanded, NAME, cost, cpu)
 
 
-def _search(scenario: Scenario, epsilon: float, deadline: float, max_vertices: int):
+def _search(scenario: Scenario, epsilon: float, deadline: float, max_vertices: int, clock):
     lat = Lattice.build(scenario)
-    ctx = _Context(lat, epsilon, deadline, max_vertices)
+    ctx = _Context(lat, epsilon, deadline, max_vertices, clock)
     top = ctx.planner(frozenset(range(scenario.num_agents)))
     cells, cost = None, None
     try:

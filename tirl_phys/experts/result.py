@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -9,6 +10,7 @@ import numpy as np
 from ..plan import Plan
 
 STATUSES = ("solved", "timeout", "no_solution")
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}  # what a time limit is measured in
 
 
 class SearchTimeout(Exception):
@@ -25,8 +27,10 @@ class SolveResult:
 
     plan: the collision-free plan ending with every agent on its goal, or None;
     status: "solved" | "timeout" | "no_solution"; reason: one human-readable line;
-    elapsed: wall-clock seconds; expanded: search vertices expanded (all levels);
-    cost: the solver's own objective (ODrM*: moves + off-goal waits; CBS: sum of costs), None when unsolved.
+    elapsed: wall-clock seconds; expanded: search vertices (ODrM*, all levels) or constraint-tree
+    nodes (CBS) expanded; cost: the solver's own objective (ODrM*: moves + off-goal waits; CBS:
+    sum of costs), None when unsolved; cpu: CPU seconds of this process during the call (what
+    the call costs on a dedicated core when the machine is shared).
     """
 
     plan: Plan | None
@@ -36,6 +40,7 @@ class SolveResult:
     expanded: int
     solver: str
     cost: float | None = None
+    cpu: float = 0.0
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
