@@ -17,9 +17,9 @@ from tirl_phys.evaluate import EvalOptions, evaluate, load_suite, parse_solver
 
 
 def strip_timing(obj):
-    """The report without wall times (the only thing a resumed run may change)."""
+    """The report without elapsed and CPU times (the only thing a resumed run may change)."""
     if isinstance(obj, dict):
-        return {k: strip_timing(v) for k, v in obj.items() if k != "wall_s"}
+        return {k: strip_timing(v) for k, v in obj.items() if k not in ("wall_s", "cpu_s")}
     if isinstance(obj, list):
         return [strip_timing(v) for v in obj]
     return obj

@@ -24,7 +24,7 @@ from ..errors import InputError
 from .journal import Journal
 from .plots import write_plots
 from .report import build_report, write_report
-from .runner import Handler, Task, run_inline, run_pool, run_ray
+from .runner import Handler, Task, TaskTime, run_inline, run_pool, run_ray
 from .solvers import SolverSpec, build_policy, is_deterministic, runs_for
 from .suites import Suite
 
@@ -149,9 +149,9 @@ def evaluate(
             bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total} [{elapsed}<{remaining}, {rate_fmt}]",
         )
 
-        def on_done(task: Task, wall: float) -> None:
+        def on_done(task: Task, spent: TaskTime) -> None:
             s = task.setting
-            journal.add_timing(task.run, task.seed, s.map_size, s.agents, len(s.cases), wall)
+            journal.add_timing(task.run, task.seed, s.map_size, s.agents, len(s.cases), spent.wall_s, spent.cpu_s)
 
         def on_progress(x: float) -> None:
             bar.update(min(x, bar.total - bar.n))  # fractions of cases add up with rounding: never past the end

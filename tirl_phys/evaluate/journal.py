@@ -4,8 +4,8 @@ Line kinds:
 - ``{"kind": "run", "config": {...}}``: first line; what was asked (solver, suite, settings,
   seeds, limits).  ``--resume`` refuses a journal whose config differs from the new request.
 - ``{"kind": "case", ...}``: one :class:`~.records.CaseRecord` per finished episode.
-- ``{"kind": "timing", "run", "seed", "map_size", "agents", "cases", "wall_s"}``: worker
-  seconds of one finished task (a batch of a setting, or one planner case).
+- ``{"kind": "timing", "run", "seed", "map_size", "agents", "cases", "wall_s", "cpu_s"}``:
+  elapsed and CPU seconds of one finished task (a batch of a setting, or one planner case).
 
 Every line is written whole and flushed at once, so an interrupted run loses at most the
 episodes still running; a torn last line (the process killed mid-write) is dropped on resume.
@@ -82,7 +82,7 @@ class Journal:
         self.records[rec.key] = rec
         self._write(rec.to_json())
 
-    def add_timing(self, run: str, seed, map_size, agents: int, cases: int, wall_s: float) -> None:
+    def add_timing(self, run: str, seed, map_size, agents: int, cases: int, wall_s: float, cpu_s: float) -> None:
         t = {
             "kind": "timing",
             "run": run,
@@ -91,6 +91,7 @@ class Journal:
             "agents": agents,
             "cases": cases,
             "wall_s": round(float(wall_s), 4),
+            "cpu_s": round(float(cpu_s), 4),
         }
         self.timings.append(t)
         self._write(t)

@@ -7,7 +7,8 @@ Per setting (map size x team size) and run:
 - ``avg_soc_success``: mean sum of costs over solved cases;
 - ``bounces_per_case``: mean number of refused moves (agent-steps) per case;
 - ``wall_s``: worker seconds spent on the setting (batched policies: the batch's elapsed time;
-  planners: the sum of their per-case times), over all seeds;
+  planners: the sum of their per-case times), over all seeds; ``cpu_s`` likewise in CPU seconds
+  of the worker process (not inflated by other jobs on a shared machine);
 - added fields: ``limit`` (steps), ``ends`` (how many cases ended how, see records.py), and for a
   seeded (stochastic) run ``seeds``, ``per_seed`` (the same fields per seed) and ``<metric>_std``
   (sample standard deviation over seeds; None with one seed); the metrics are then the means over
@@ -72,9 +73,11 @@ def run_rows(recs: list[CaseRecord], timings: list[dict], run: str) -> list[dict
         if r.run == run:
             by_setting[(r.map_size, r.agents)][r.seed].append(r)
     wall: dict[tuple, float] = defaultdict(float)
+    cpu: dict[tuple, float] = defaultdict(float)
     for t in timings:
         if t["run"] == run:
             wall[(t["map_size"], t["agents"], t["seed"])] += t["wall_s"]
+            cpu[(t["map_size"], t["agents"], t["seed"])] += t.get("cpu_s", t["wall_s"])
     rows = []
     for key in sorted(by_setting, key=_setting_order):
         ms, n = key
@@ -82,7 +85,9 @@ def run_rows(recs: list[CaseRecord], timings: list[dict], run: str) -> list[dict
         per = []
         for seed in sorted(seeds, key=lambda s: -1 if s is None else s):
             st = case_stats(seeds[seed])
-            per.append({"seed": seed, **st, "wall_s": round(wall[(ms, n, seed)], 3)})
+            per.append(
+                {"seed": seed, **st, "wall_s": round(wall[(ms, n, seed)], 3), "cpu_s": round(cpu[(ms, n, seed)], 3)}
+            )
         if len(per) == 1 and per[0]["seed"] is None:
             row = {"map_size": ms, "agents": n, **{k: v for k, v in per[0].items() if k != "seed"}}
         else:
@@ -90,6 +95,7 @@ def run_rows(recs: list[CaseRecord], timings: list[dict], run: str) -> list[dict
             for m in METRICS:
                 row[m] = _mean(p[m] for p in per)
             row["wall_s"] = round(sum(p["wall_s"] for p in per), 3)
+            row["cpu_s"] = round(sum(p["cpu_s"] for p in per), 3)
             row["limit"] = per[0]["limit"]
             ends: dict[str, int] = defaultdict(int)
             for p in per:

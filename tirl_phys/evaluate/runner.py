@@ -35,6 +35,14 @@ from .suites import Setting
 PROGRESS_PERIOD_S = 0.25  # how often a worker reports fractional progress
 
 
+@dataclass(frozen=True)
+class TaskTime:
+    """Seconds a task took in its process: elapsed, and CPU (which other jobs on the machine do not inflate)."""
+
+    wall_s: float
+    cpu_s: float
+
+
 @dataclass(frozen=True, eq=False)
 class Task:
     solver: SolverSpec
@@ -61,9 +69,9 @@ class Task:
 Emit = Callable[[str, object], None]  # (kind, payload): ("record", CaseRecord) | ("progress", float)
 
 
-def execute(task: Task, emit: Emit) -> float:
-    """Run one task in this process; returns its wall seconds."""
-    t0 = time.perf_counter()
+def execute(task: Task, emit: Emit) -> TaskTime:
+    """Run one task in this process; returns its wall and CPU seconds."""
+    t0, c0 = time.perf_counter(), time.process_time()
     s = task.setting
     if task.solver.kind == "planner":
         sp = task.solver
@@ -71,10 +79,10 @@ def execute(task: Task, emit: Emit) -> float:
             rec = planner_case(sc, k, sp.name, sp.epsilon, task.time_limit, task.max_steps, s.map_size)
             emit("record", rec)
             emit("progress", 1.0)
-        return time.perf_counter() - t0
+        return TaskTime(time.perf_counter() - t0, time.process_time() - c0)
     policy = build_policy(task.solver, task.run)  # once per process (cached); not part of the task's time
     _one_thread()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     pending = [0.0, t0]
 
     def progress(x: float) -> None:
@@ -98,7 +106,7 @@ def execute(task: Task, emit: Emit) -> float:
     )
     if pending[0]:
         emit("progress", pending[0])
-    return time.perf_counter() - t0
+    return TaskTime(time.perf_counter() - t0, time.process_time() - c0)
 
 
 def _one_thread() -> None:
@@ -119,7 +127,7 @@ class Handler:
         self,
         on_record: Callable[[CaseRecord], None],
         on_progress: Callable[[float], None],
-        on_done: Callable[[Task, float], None],
+        on_done: Callable[[Task, TaskTime], None],
     ) -> None:
         self.on_record, self.on_progress, self.on_done = on_record, on_progress, on_done
 
@@ -146,8 +154,9 @@ def _worker_main(inbox, outbox, wid: int) -> None:
         tid, task = item
         outbox.put((wid, tid, "start", None))
         try:
-            wall = execute(task, lambda kind, payload, tid=tid: outbox.put((wid, tid, kind, payload)))
-            outbox.put((wid, tid, "done", wall))
+            spent = execute(task, lambda kind, payload, tid=tid: outbox.put((wid, tid, kind, payload)))
+            outbox.put((wid, tid, "cpu", spent.cpu_s))
+            outbox.put((wid, tid, "done", spent.wall_s))
         except BaseException:  # reported to the parent, which stops the evaluation with it
             outbox.put((wid, tid, "error", traceback.format_exc()))
             return
@@ -165,6 +174,7 @@ def run_pool(tasks: Sequence[Task], h: Handler, workers: int, hard_limit: float 
     procs: dict[int, tuple] = {}  # wid -> (process, inbox)
     todo = list(enumerate(tasks))[::-1]  # pop() from the end: the given order
     busy: dict[int, tuple[int, float | None]] = {}  # wid -> (task id, start time once started)
+    cpu: dict[int, float] = {}  # wid -> CPU seconds of its task that just ended
     next_wid = [0]
 
     def spawn() -> int:
@@ -227,7 +237,7 @@ def run_pool(tasks: Sequence[Task], h: Handler, workers: int, hard_limit: float 
                                 )
                             )
                             h.on_progress(1.0)
-                        h.on_done(task, now - started)
+                        h.on_done(task, TaskTime(now - started, now - started))
                         if todo:
                             feed(spawn())
                     elif not p.is_alive():
@@ -239,13 +249,15 @@ def run_pool(tasks: Sequence[Task], h: Handler, workers: int, hard_limit: float 
                 continue  # a late message from a killed worker's task
             if kind == "start":
                 busy[wid] = (tid, time.monotonic())
+            elif kind == "cpu":
+                cpu[wid] = payload
             elif kind == "record":
                 h.on_record(payload)
             elif kind == "progress":
                 h.on_progress(payload)
             elif kind == "done":
                 del busy[wid]
-                h.on_done(tasks[tid], payload)
+                h.on_done(tasks[tid], TaskTime(payload, cpu.pop(wid, payload)))
                 feed(wid)
             elif kind == "error":
                 raise RuntimeError(f"evaluation worker failed on {tasks[tid].describe()}:\n{payload}")
@@ -261,11 +273,11 @@ def run_pool(tasks: Sequence[Task], h: Handler, workers: int, hard_limit: float 
         outbox.close()
 
 
-def _ray_execute(task: Task) -> tuple[list[CaseRecord], float]:
+def _ray_execute(task: Task) -> tuple[list[CaseRecord], TaskTime]:
     """A Ray task: the same :func:`execute`, its records returned at the end."""
     out: list[CaseRecord] = []
-    wall = execute(task, lambda kind, payload: out.append(payload) if kind == "record" else None)
-    return out, wall
+    spent = execute(task, lambda kind, payload: out.append(payload) if kind == "record" else None)
+    return out, spent
 
 
 def run_ray(tasks: Sequence[Task], h: Handler, address: str) -> None:
@@ -290,11 +302,11 @@ def run_ray(tasks: Sequence[Task], h: Handler, address: str) -> None:
             ready, _ = ray.wait(list(refs), num_returns=1, timeout=1.0)
             for ref in ready:
                 task = refs.pop(ref)
-                recs, wall = ray.get(ref)
+                recs, spent = ray.get(ref)
                 for rec in recs:
                     h.on_record(rec)
                     h.on_progress(1.0)
-                h.on_done(task, wall)
+                h.on_done(task, spent)
     finally:
         if started:
             ray.shutdown()
