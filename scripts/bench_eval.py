@@ -7,9 +7,10 @@ Runs ``tirl_phys.evaluate.evaluate`` exactly as ``tirl-phys eval`` does (all cas
 batched, one network call per step, ``--workers`` processes with one thread each), into a
 temporary folder.  Without ``--checkpoint`` the policy is a randomly initialised TIRL network
 (default config) with softmax selection (T = 1): the worst case for speed, as almost every
-episode runs to the step limit and nothing stops early.  Per setting and run: worker seconds,
-agent-steps per second (steps actually simulated, to the limit for failures) and success rate;
-then the elapsed time of each solver's whole evaluation (main + greedy run).
+episode runs to the step limit and nothing stops early.  Per setting and run: worker seconds
+(elapsed) and CPU seconds, agent-steps simulated (to the limit for failures; up to the stop for a
+repeated state) and per CPU second, success rate; then the elapsed time of each solver's whole
+evaluation (main + greedy run).  On a shared machine the CPU figures are the ones to compare.
 """
 
 from __future__ import annotations
@@ -69,7 +70,10 @@ def bench(solver_text: str, suite, workers: int, folder: Path, seeds: int) -> tu
                 "agents": r["agents"],
                 "cases": r["cases"],
                 "wall_s": r["wall_s"],
+                "cpu_s": r.get("cpu_s"),
+                "agent_steps": n,
                 "agent_steps_per_s": n / r["wall_s"] if r["wall_s"] else None,
+                "agent_steps_per_cpu_s": n / r["cpu_s"] if r.get("cpu_s") else None,
                 "success_rate": r["success_rate"],
             })  # fmt: skip
     return rows, elapsed
@@ -105,12 +109,14 @@ def main() -> None:
         )
         return
     print(f"DHC suite, {suite.num_cases} cases per run, {args.workers} worker process(es), one thread each")
-    head = ("solver", "run", "map", "agents", "cases", "worker s", "agent-steps/s", "success")
-    print("{:<27} {:<7} {:>5} {:>6} {:>5} {:>9} {:>14} {:>8}".format(*head))
+    head = ("solver", "run", "map", "agents", "cases", "worker s", "CPU s", "agent-steps", "per CPU s", "success")
+    fmt = "{:<27} {:<7} {:>5} {:>6} {:>5} {:>9} {:>8} {:>12} {:>10} {:>8}"
+    print(fmt.format(*head))
     for r in rows:
-        rate = f"{r['agent_steps_per_s']:,.0f}" if r["agent_steps_per_s"] else "-"
-        print(f"{r['solver']:<27} {r['run']:<7} {r['map_size']:>5} {r['agents']:>6} {r['cases']:>5} "
-              f"{r['wall_s']:>9.1f} {rate:>14} {r['success_rate']:>8.3f}")  # fmt: skip
+        rate = f"{r['agent_steps_per_cpu_s']:,.0f}" if r["agent_steps_per_cpu_s"] else "-"
+        cells = (r["solver"], r["run"], r["map_size"], r["agents"], r["cases"], f"{r['wall_s']:.1f}",
+                 f"{r['cpu_s']:.1f}", f"{r['agent_steps']:,}", rate, f"{r['success_rate']:.3f}")  # fmt: skip
+        print(fmt.format(*cells))
     for name, s in totals.items():
         print(f"elapsed, whole evaluation (main + greedy run): {name}: {s:.1f} s")
 
