@@ -141,6 +141,8 @@ class TrainConfig:
     final_cases: int = 16
     #: candidate temperatures; the best mean sampled success on the final validation set is shipped
     temperatures: tuple[float, ...] = (0.5, 1.0, 1.5)
+    #: export the weights of the best last-stage validation (sampled success, then fewer steps), not the last ones
+    export_best: bool = True
     checkpoint_every: int = 500
     log_every: int = 50
 

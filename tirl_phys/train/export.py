@@ -24,6 +24,7 @@ def export_policy(trainer, path: str | os.PathLike, temperature: float, summary:
             "config": c.to_dict(),
             "command": " ".join(["tirl-phys", *sys.argv[1:]]) if sys.argv[0].endswith("tirl-phys") else None,
             "updates": summary["updates"],
+            "exported_update": summary["exported_update"],
             "env_steps": summary["env_steps"],
             "train_seconds": summary["train_seconds"],
             "machine": f"{platform.machine()}, {os.cpu_count()} cores (shared), torch threads "

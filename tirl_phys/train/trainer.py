@@ -130,6 +130,7 @@ class Trainer:
         self.val_history: list[dict] = []
         self._acc: dict[str, list[float]] = {}
         self.env: BatchGridEnv | None = None
+        self.best: dict | None = None  # best last-stage validation: {"score", "update", "net"}
         if state is not None:
             self._load(state)
         else:
@@ -299,6 +300,13 @@ class Trainer:
         p, ps = self.success(scs, self.config.val_temperature, self.config.val_seed)
         rec = {"update": self.updates, "stage": s, "val_greedy": g, "val_greedy_steps": gs}
         rec.update(val_sampled=p, val_sampled_steps=ps, val_temperature=self.config.val_temperature)
+        if self.curriculum.last and self.config.export_best:
+            # model selection on the validation set (never the DHC test set): the exported weights are the best
+            # last-stage validation seen (ties go to the later update), so late-training drift cannot ship
+            score = (p, -(ps or 1e9))
+            if self.best is None or tuple(self.best["score"]) <= score:
+                self.best = {"score": score, "update": self.updates, "net": copy.deepcopy(self.net.state_dict())}
+                rec["best"] = True
         moved = self.curriculum.update(self.updates, p)
         if moved:
             rec["advanced"] = moved
@@ -383,6 +391,7 @@ class Trainer:
             "torch_rng": self.torch.get_rng_state(),
             "python_rng": random.getstate(),
             "acc": self._acc,
+            "best": self.best,
             "env": {
                 "scenarios": [_scenario_state(sc) for sc in env.scenarios],
                 "max_steps": env.max_steps,
@@ -405,6 +414,7 @@ class Trainer:
         self.replay = ReplayBuffer.from_state_dict(s["replay"])
         self.curriculum.load_state_dict(s["curriculum"])
         self._acc = {k: list(v) for k, v in s["acc"].items()}
+        self.best = s["best"]
         e = s["env"]
         self.env = BatchGridEnv([_scenario_from_state(d) for d in e["scenarios"]], e["max_steps"], self.config.border)
         for k in ("positions", "prev_actions", "steps", "done", "truncated"):
@@ -508,8 +518,13 @@ class Trainer:
         """Final validation (temperature choice) and the exported policy + summary."""
         from .export import export_policy
 
+        exported = self.updates
+        if self.best is not None:
+            self.net.load_state_dict(self.best["net"])
+            exported = self.best["update"]
         final = self.final_validation()
         summary = {
+            "exported_update": exported,
             "config": self.config.name,
             "network": self.config.network,
             "updates": self.updates,
