@@ -54,14 +54,15 @@ def test_timeout_on_an_unsolvable_corridor_returns_within_the_limit():
     t0 = time.perf_counter()
     res = solve_detailed(sc, solver="cbs", time_limit=0.5)
     assert res.status == "timeout" and res.plan is None
-    assert time.perf_counter() - t0 < 0.75
+    assert time.perf_counter() - t0 < 1.0  # the margin allows for a busy shared machine
+    res = solve_detailed(sc, solver="cbs", time_limit=0.5, clock="cpu")
+    assert res.status == "timeout" and res.cpu < 0.6
 
 
 def test_timeout_on_a_crowd_returns_within_the_limit():
-    t0 = time.perf_counter()
-    res = solve_detailed(load_dhc(40, 64)[0], solver="cbs", time_limit=0.5)
+    res = solve_detailed(load_dhc(40, 64)[0], solver="cbs", time_limit=0.5, clock="cpu")
     assert res.status == "timeout"
-    assert time.perf_counter() - t0 < 0.8
+    assert res.cpu < 0.6
 
 
 def test_low_level_respects_vertex_edge_and_goal_constraints():

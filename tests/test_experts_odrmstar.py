@@ -82,12 +82,15 @@ def test_unsolvable_corridor_is_reported_as_no_solution():
 def test_timeout_returns_none_within_the_limit():
     sc = load_dhc(40, 64)[2]  # a hard case: many seconds even on a fast machine
     for limit in (0.2, 1.0):
+        # CPU clock: what the solver itself spends, independent of other load on the machine
+        res = solve_detailed(sc, time_limit=limit, clock="cpu")
+        assert res.status == "timeout" and res.plan is None and "time limit" in res.reason
+        assert res.cpu < limit + 0.1
+        # wall clock (the default); the margin allows for a busy shared machine
         t0 = time.perf_counter()
         res = solve_detailed(sc, time_limit=limit)
-        wall = time.perf_counter() - t0
         assert res.status == "timeout" and res.plan is None
-        assert "time limit" in res.reason
-        assert wall < limit + 0.25
+        assert time.perf_counter() - t0 < limit + 0.5
 
 
 def test_vertex_budget_is_a_timeout_not_a_crash():
