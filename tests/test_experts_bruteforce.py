@@ -11,7 +11,7 @@ import itertools
 
 import numpy as np
 
-from tirl_phys import Scenario
+from tirl_phys import Scenario, ScenarioError
 from tirl_phys.generate import random_scenario
 from tirl_phys.rules import step_batch
 
@@ -139,7 +139,7 @@ def tiny_cases(count: int, seed: int = 0) -> list[Scenario]:
         n = int(rng.integers(2, 4))
         try:
             sc = random_scenario(rng, size, n, float(rng.choice([0.0, 0.15, 0.25])))
-        except Exception:  # too few free cells for the agents: draw again
+        except ScenarioError:  # too few free cells for the agents: draw again
             continue
         out.append(sc)
     return out

@@ -17,10 +17,10 @@ from tirl_phys.scenario import parse_grid
 @pytest.mark.parametrize("sc", tiny_cases(16, seed=7), ids=lambda sc: sc.name)
 def test_cbs_equals_the_brute_force_optimum(sc):
     best = optimal_soc(sc)
-    res = solve_detailed(sc, solver="cbs", time_limit=20)
-    if best is None:
-        assert res.status in ("timeout", "no_solution")
+    if best is None:  # CBS cannot prove it: it must give up at the limit
+        assert solve_detailed(sc, solver="cbs", time_limit=0.3).status in ("timeout", "no_solution")
         return
+    res = solve_detailed(sc, solver="cbs", time_limit=20)
     assert res.status == "solved"
     assert validate(sc, res.plan) == []
     assert res.plan.sum_of_costs() == res.cost == best

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from test_experts_bruteforce import optima, own_cost, tiny_cases
 
-from tirl_phys import InputError, Scenario
+from tirl_phys import InputError, Scenario, ScenarioError
 from tirl_phys.benchmarks import load_dhc
 from tirl_phys.experts import solve, solve_detailed, validate
 from tirl_phys.experts.odrmstar import merge_colsets
@@ -123,3 +123,37 @@ def test_merge_colsets_fuses_overlaps_and_reports_no_growth_by_identity():
     grown = merge_colsets((frozenset({b, c}),), base)
     assert sorted(map(sorted, grown)) == [[a, b, c]]
     assert sorted(map(sorted, merge_colsets((frozenset({d, a}),), base))) == [[a, b, d], [c]]
+
+
+def test_restart_with_the_other_tie_breaking_still_gives_valid_plans():
+    from tirl_phys.experts.odrmstar import solve_odrmstar
+
+    sc = load_dhc(40, 16)[0]
+    once = solve_odrmstar(sc, restart_after=None)
+    again = solve_odrmstar(sc, restart_after=20)  # far too few expansions: the restart solves it
+    assert once.plan.info["attempts"] == 1 and again.plan.info["attempts"] == 2
+    for res in (once, again):
+        assert res.status == "solved" and validate(sc, res.plan) == []
+    assert again.expanded > 20
+
+
+def test_random_training_like_scenarios_give_valid_plans_or_clean_failures():
+    """What the training data generator does: many small random instances, short limits."""
+    from tirl_phys.generate import random_scenario
+
+    rng = np.random.default_rng(5)
+    solved = 0
+    for _ in range(40):
+        size = int(rng.integers(6, 21))
+        n = int(rng.integers(2, 17))
+        try:
+            sc = random_scenario(rng, size, n, float(rng.uniform(0.0, 0.4)))
+        except ScenarioError:  # the map has too few free cells for n agents
+            continue
+        res = solve_detailed(sc, time_limit=2.0, clock="cpu")
+        assert res.status in ("solved", "timeout", "no_solution")
+        assert (res.plan is not None) == (res.status == "solved")
+        if res.plan is not None:
+            solved += 1
+            assert validate(sc, res.plan) == []
+    assert solved >= 25
