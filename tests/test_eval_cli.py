@@ -76,7 +76,7 @@ def test_eval_compare(tmp_path, capsys):
     cmp = json.loads((tmp_path / "cmp" / "compare.json").read_text())
     assert [r["label"] for r in cmp["reports"]] == ["greedy", "random"]
     md = (tmp_path / "cmp" / "report.md").read_text()
-    assert "| map | agents | greedy | greedy [greedy] | random |" in md
+    assert "| map | agents | greedy | greedy [deterministic] | random |" in md
     for f in ("success.png", "steps.png"):
         assert (tmp_path / "cmp" / f).read_bytes()[:4] == b"\x89PNG"
     code, _, err = run_cli(capsys, "eval-compare", str(tmp_path / "nothing"), "--out", str(tmp_path / "x"))

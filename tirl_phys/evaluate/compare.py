@@ -24,7 +24,7 @@ def compare_markdown(reports: list[tuple[str, dict]]) -> str:
     for label, rep in reports:
         runs.append((label, {_key(r): r for r in rep["results"]}))
         if rep.get("greedy_results"):
-            runs.append((f"{label} [greedy]", {_key(r): r for r in rep["greedy_results"]}))
+            runs.append((f"{label} [deterministic]", {_key(r): r for r in rep["greedy_results"]}))
     keys = sorted({k for _, rows in runs for k in rows})
     suites = sorted({rep.get("suite", "?") for _, rep in reports})
     out = [

@@ -44,7 +44,7 @@ def _lines(reports: list[tuple[str, dict]]):
     for label, rep in reports:
         yield label, rep["results"]
         if rep.get("greedy_results"):
-            yield f"{label} [greedy]", rep["greedy_results"]
+            yield f"{label} [deterministic]", rep["greedy_results"]
 
 
 def _save(fig: Figure, path: Path) -> None:
