@@ -183,3 +183,22 @@ def test_setting_subset_keeps_case_indices():
     sub = s.subset([4, 1])
     assert isinstance(sub, Setting) and sub.cases == (1, 4)
     assert [sc.name for sc in sub.scenarios] == [s.scenarios[1].name, s.scenarios[4].name]
+
+
+def test_pool_kills_a_planner_far_past_its_limit():
+    pytest.importorskip("tirl_phys.experts")
+    from tirl_phys.benchmarks import load_dhc
+    from tirl_phys.evaluate.runner import Handler, Task, run_pool
+
+    sc = load_dhc(40, 64)[0]  # optimal CBS needs far more than a second here (expert-notes: 0% in 5 s)
+    quick = load_suite("random:8:2:0.1:0", cases=1).settings[0]
+    tasks = [
+        Task(parse_solver("cbs"), "main", None, Setting((40, 40), 64, (sc,), (0,)), 256, True, time_limit=60.0),
+        Task(parse_solver("cbs"), "main", None, quick, 256, True, time_limit=60.0),
+    ]
+    recs, done = [], []
+    run_pool(tasks, Handler(recs.append, lambda x: None, lambda t, spent: done.append(t)), workers=2, hard_limit=1.0)
+    by = {r.agents: r for r in recs}
+    assert by[64].end == "timeout" and "killed" in by[64].detail and not by[64].success
+    assert by[2].success  # the other worker went on
+    assert len(done) == 2
