@@ -23,7 +23,7 @@ from ..benchmarks import AGENTS as DHC_AGENTS
 from ..benchmarks import SIZES as DHC_SIZES
 from ..benchmarks import load_dhc
 from ..errors import InputError
-from ..grid.env import default_max_steps
+from ..rules import default_max_steps
 from ..scenario import Scenario
 
 DEFAULT_AGENTS = DHC_AGENTS
