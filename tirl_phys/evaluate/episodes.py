@@ -145,7 +145,7 @@ def policy_episodes(
                     rest = L - t1
                     total = int(bounces[b]) + (rest // len(cycle)) * sum(cycle) + sum(cycle[: rest % len(cycle)])
                     repeat[b] = (t1, t1 - t0, total)
-                    env.truncated[b] = True  # freeze it: the env steps only active cases
+                    env.stop(np.arange(env.batch_size) == b)  # freeze it: the env steps only active cases
         finished = ~env.active & ~recorded
         for b in np.flatnonzero(finished):
             emit(int(b))

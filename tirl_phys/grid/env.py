@@ -55,6 +55,10 @@ class BatchGridEnv:
         """bool[B]: scenarios still running."""
         return ~(self.done | self.truncated)
 
+    def stop(self, mask: np.ndarray) -> None:
+        """Freeze the scenarios in ``mask`` (bool[B]) as truncated, e.g. a deterministic policy caught in a loop."""
+        self.truncated = self.truncated | (np.asarray(mask, dtype=bool) & ~self.done)
+
     def observe(self) -> Observation:
         """Observation of every agent: field [B, N, 6, 9, 9], prev_action [B, N, 5], position [B, N, 2]."""
         return make_observation(self.observer, self.positions, self.prev_actions)
