@@ -117,16 +117,25 @@ def card(args) -> int:
         return [{k: r[k] for k in keep if k in r} for r in rep.get(key, [])]
 
     cfg = rep.get("config", {})
+    card_path = ROOT / "policies" / f"{net}.json"
+    old = json.loads(card_path.read_text()).get("dhc_eval", {}) if card_path.exists() else {}
+    merged = {}
+    for key, rep_key in (("sampled", "results"), ("greedy", "greedy_results")):
+        new_rows = rows(rep_key)
+        fresh = {(r["map_size"], r["agents"]) for r in new_rows}
+        kept = [r for r in old.get(key, []) if (r["map_size"], r["agents"]) not in fresh]
+        merged[key] = sorted(kept + new_rows, key=lambda r: (r["map_size"], r["agents"]))
+    sizes = sorted({r["map_size"] for r in merged["sampled"]})
+    cases = sorted({r["cases"] for r in merged["sampled"]})
     write_model_card(
         ROOT / "policies" / f"{net}.pt",
         dhc_eval={
-            "command": cfg.get("command") or f"tirl-phys eval --solver policy:policies/{net}.pt (see config)",
-            "config": {
-                k: v for k, v in cfg.items() if k in ("suite", "cases", "seeds", "seed", "max_steps", "selection")
-            },
-            "note": "DHC test suite, first N cases per setting (N = 'cases'); never used for training or tuning",
-            "sampled": rows("results"),
-            "greedy": rows("greedy_results"),
+            "command": f"tirl-phys eval --solver policy:policies/{net}.pt --sizes SIZE --cases {cases[0]} --out DIR "
+            f"(run for sizes {sizes})",
+            "config": {k: v for k, v in cfg.items() if k in ("suite", "seeds", "max_steps", "selection")},
+            "note": f"DHC test suite, the first {'/'.join(map(str, cases))} cases of each setting; "
+            "one sampling seed; never used for training or tuning",
+            **merged,
         },
     )
     print(f"{net}: dhc_eval merged from {args.eval}")
