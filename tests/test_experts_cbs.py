@@ -81,6 +81,13 @@ def test_low_level_respects_vertex_edge_and_goal_constraints():
     path = cbs.plan_agent(0, late, [])
     assert path[-1] == goal and len(path) - 1 == 7  # must arrive after t = 6 and stay
     assert path[6] != goal and W == 4
+    # target reasoning: cell 2 blocked from t = 2 on (it is reached at t = 2 at the earliest):
+    # the path goes round through the lower row
+    blocked = _Constraints(block=frozenset({(2, 2)}), goal=goal)
+    path = cbs.plan_agent(0, blocked, [])
+    assert 2 not in path and path[-1] == goal and len(path) - 1 == 5
+    assert cbs.plan_agent(0, _Constraints(block=frozenset({(2, 3)}), goal=goal), []) == [0, 1, 2, 3]
+    assert cbs.plan_agent(0, _Constraints(block=frozenset({(goal, 9)}), goal=goal), []) is None
 
 
 def test_mdd_levels():

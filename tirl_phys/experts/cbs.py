@@ -12,6 +12,8 @@ Improvements over plain CBS (Boyarski et al., ICBS; Felner et al. and Li et al.,
   some optimal path under its constraints);
 * bypass: a child with the parent's cost and fewer conflicts gives its path to the
   parent instead of splitting;
+* target reasoning: when an agent that already sits on its goal is run into, one branch
+  makes it arrive later and the other bars the other agent from that cell for good;
 * an admissible high-level heuristic, evaluated lazily when a node is popped: a weighted
   matching in the graph of agents in cardinal conflict, each edge weighing the extra cost
   that pair needs (WDG; solved by a node-limited two-agent CBS, or a lower bound of it),
@@ -37,20 +39,38 @@ CARDINAL, SEMI, NON = 0, 1, 2
 
 
 class _Constraints:
-    """One agent's constraints: forbidden (cell, t) and forbidden moves (u, v, t) (u at t-1, v at t)."""
+    """One agent's constraints (immutable, shared between nodes, hashed by identity).
 
-    __slots__ = ("vertex", "edge", "t_max", "goal_t")
+    vertex: forbidden (cell, t); edge: forbidden moves (u, v, t) (u at t-1, v at t);
+    block: (cell, t) forbidden at every time >= t (target reasoning: another agent that has
+    arrived there by t stays there for good).
+    """
 
-    def __init__(self, vertex=frozenset(), edge=frozenset(), goal: int = -1) -> None:
+    __slots__ = ("vertex", "edge", "block", "t_max", "goal_t", "blocked")
+
+    def __init__(self, vertex=frozenset(), edge=frozenset(), block=frozenset(), goal: int = -1) -> None:
         self.vertex = vertex
         self.edge = edge
-        self.t_max = max([t for _, t in vertex] + [t for _, _, t in edge], default=0)
+        self.block = block
+        self.blocked: dict[int, int] = {}  # cell -> first forbidden time
+        for c, t in block:
+            self.blocked[c] = min(t, self.blocked.get(c, t))
+        times = [t for _, t in vertex] + [t for _, _, t in edge] + list(self.blocked.values())
+        self.t_max = max(times, default=0)
         self.goal_t = max([t for c, t in vertex if c == goal], default=-1)  # must arrive after this
 
     def add(self, con: tuple, goal: int) -> _Constraints:
-        if len(con) == 2:
-            return _Constraints(self.vertex | {con}, self.edge, goal)
-        return _Constraints(self.vertex, self.edge | {con}, goal)
+        """con: ("v", cell, t), ("e", u, v, t) or ("b", cell, t)."""
+        kind = con[0]
+        if kind == "v":
+            return _Constraints(self.vertex | {con[1:]}, self.edge, self.block, goal)
+        if kind == "e":
+            return _Constraints(self.vertex, self.edge | {con[1:]}, self.block, goal)
+        return _Constraints(self.vertex, self.edge, self.block | {con[1:]}, goal)
+
+    def forbids(self, cell: int, t: int) -> bool:
+        b = self.blocked.get(cell)
+        return (b is not None and t >= b) or (cell, t) in self.vertex
 
 
 class _Node:
@@ -101,6 +121,9 @@ class _CBS:
         cap = cons.t_max + 1  # beyond the last constraint, (cell, t) and (cell, t') are the same state
         horizon = cons.t_max + self.horizon_pad
         goal_after = cons.goal_t
+        blocked = cons.blocked
+        if goal in blocked:
+            return None  # it could never stay on its goal
         # conflict avoidance table from the other agents' paths
         occ: dict[int, int] = {}
         parked: dict[int, int] = {}  # cell -> time from which an agent sits there for good
@@ -149,6 +172,9 @@ class _CBS:
             for v in nbrs[cell]:
                 if base + v in vcon or ebase + v in econ:
                     continue
+                bt = blocked.get(v)
+                if bt is not None and nt >= bt:
+                    continue
                 k2 = capbase + v
                 if k2 in closed:
                     continue
@@ -167,7 +193,7 @@ class _CBS:
         """Cells agent i can occupy at t = 0..cost on some path of length ``cost`` under its constraints."""
         lat = self.lat
         start, goal, dist = lat.starts[i], lat.goals[i], lat.dist[i]
-        vcon, econ = cons.vertex, cons.edge
+        econ = cons.edge
         nbrs = lat.neighbours
         levels = [{start}]
         for t in range(1, cost + 1):
@@ -175,7 +201,7 @@ class _CBS:
             nxt = set()
             for u in levels[-1]:
                 for v in nbrs(u):
-                    if dist[v] <= left and (v, t) not in vcon and (u, v, t) not in econ:
+                    if dist[v] <= left and not cons.forbids(v, t) and (u, v, t) not in econ:
                         nxt.add(v)
             levels.append(nxt)
         levels[cost] &= {goal}
@@ -326,10 +352,20 @@ class _CBS:
                 cls, conf = node.conflicts[0]
                 t, kind, a, b, where = conf
                 if kind == "v":
-                    ca, cb = (where, t), (where, t)
+                    ca, cb = ("v", where, t), ("v", where, t)
+                    # target reasoning: when one agent already sits on its goal, either it
+                    # arrives later than t, or it is there from t on and the other agent may
+                    # never enter that cell again (a plain vertex constraint would let the
+                    # other agent come one step later, and split again, and again)
+                    goal_a = self.lat.goals[agents[a]]
+                    goal_b = self.lat.goals[agents[b]]
+                    if where == goal_a and t >= len(node.paths[a]) - 1:
+                        cb = ("b", where, t)
+                    elif where == goal_b and t >= len(node.paths[b]) - 1:
+                        ca = ("b", where, t)
                 else:
                     u, v = where
-                    ca, cb = (u, v, t), (v, u, t)
+                    ca, cb = ("e", u, v, t), ("e", v, u, t)
                 kids = []
                 bypassed = False
                 for k, con in ((a, ca), (b, cb)):
