@@ -76,11 +76,11 @@ def validate(scenario: Scenario, plan: Plan) -> list[Violation]:
         )
 
     # Conflicts named directly from the positions.
-    flat = pos[..., 0] * (W + 2) + pos[..., 1]  # [T+1, N]; W+2 keeps off-map cells distinct
+    flat = [list(map(tuple, step)) for step in pos.tolist()]  # [T+1][N] (row, col), off-map cells included
     named: set[tuple[int, int]] = set()
     for t in range(pos.shape[0]):
-        first: dict[int, int] = {}
-        for i, c in enumerate(flat[t].tolist()):
+        first: dict[tuple[int, int], int] = {}
+        for i, c in enumerate(flat[t]):
             j = first.setdefault(c, i)
             if j != i:
                 for a in (j, i):
@@ -90,11 +90,11 @@ def validate(scenario: Scenario, plan: Plan) -> list[Violation]:
                 )
         if t == 0:
             continue
-        prev = {c: i for i, c in enumerate(flat[t - 1].tolist())}
+        prev = {c: i for i, c in enumerate(flat[t - 1])}
         for i in range(N):
-            a, b = flat[t - 1, i], flat[t, i]
-            j = prev.get(int(b))
-            if a != b and j is not None and j > i and flat[t, j] == a:
+            a, b = flat[t - 1][i], flat[t][i]
+            j = prev.get(b)
+            if a != b and j is not None and j > i and flat[t][j] == a:
                 named.update({(t, i), (t, j)})
                 out.append(
                     Violation(
