@@ -148,7 +148,12 @@ def main(argv=None) -> int:
     ap.add_argument("--eval", default=None, help="card: a `tirl-phys eval` output folder")
     ap.add_argument("--config", default="session")
     ap.add_argument("--runs", default=str(ROOT / "runs"))
-    ap.add_argument("--networks", nargs="+", default=list(NETWORKS), choices=NETWORKS)
+    ap.add_argument(
+        "--networks",
+        nargs="+",
+        default=list(NETWORKS),
+        help=f"subset of {', '.join(NETWORKS)}; card: any policies/NAME.pt",
+    )
     args = ap.parse_args(argv)
     return {"launch": launch, "status": status, "collect": collect, "card": card}[args.action](args)
 
