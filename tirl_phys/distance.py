@@ -49,10 +49,14 @@ def grid_graph(obstacles: np.ndarray) -> csr_matrix:
 
 
 class DistanceCache:
-    """LRU cache of BFS distance tables keyed by (map hash, goal cell)."""
+    """LRU cache of BFS distance tables keyed by (map hash, goal cell), bounded in bytes.
 
-    def __init__(self, max_tables: int = 20000) -> None:
-        self.max_tables = max_tables
+    The bound is in bytes, not tables: 20k tables are 128 MB at 40x40 but 0.5 GB at 80x80, per process.
+    """
+
+    def __init__(self, max_bytes: int = 128 * 2**20) -> None:
+        self.max_bytes = max_bytes
+        self._bytes = 0
         self._tables: OrderedDict[tuple[bytes, int], np.ndarray] = OrderedDict()
         self._graphs: OrderedDict[bytes, csr_matrix] = OrderedDict()
 
@@ -89,10 +93,12 @@ class DistanceCache:
             for s, tab in zip(sources.tolist(), d):
                 tab.setflags(write=False)
                 self._tables[(key, s)] = tab
-            while len(self._tables) > self.max_tables:
-                self._tables.popitem(last=False)
-            for k in missing:
+                self._bytes += tab.nbytes
+            for k in missing:  # before eviction: this call's own tables must not be evicted first
                 out[k] = self._tables[(key, int(flat[k]))]
+            while self._bytes > self.max_bytes and len(self._tables) > 1:
+                _, old = self._tables.popitem(last=False)
+                self._bytes -= old.nbytes
         return out
 
 
