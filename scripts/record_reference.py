@@ -33,7 +33,8 @@ from tirl_phys.commands.reproduce import (  # noqa: E402
     summary,
 )
 from tirl_phys.errors import InputError  # noqa: E402
-from tirl_phys.scenario import Scenario, write_text_atomic  # noqa: E402
+from tirl_phys.atomic import write_text_atomic  # noqa: E402
+from tirl_phys.scenario import Scenario  # noqa: E402
 
 
 def main() -> int:

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import write_text_atomic
 from .errors import InputError
 from .rules import action_between
-from .scenario import write_text_atomic
 
 
 @dataclass(frozen=True, eq=False)

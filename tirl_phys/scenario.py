@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import write_text_atomic
 from .errors import ScenarioError
 
 FREE_CHARS = frozenset(".GS")  # MovingAI: '.', 'G' ground, 'S' swamp are passable
@@ -205,25 +205,6 @@ class Scenario:
         if suffix == ".map":
             raise ScenarioError(f"{p}: a .map holds no agents; pass its .scen file")
         raise ScenarioError(f"{p}: unknown scenario format {suffix!r} (expected .json, .scen or .npz)")
-
-
-def write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    """Write a text file via a temporary file and rename, so a crash never leaves half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        # mkstemp creates 0600; give the file the mode a plain open() would have
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _pairs(value, what: str, source: str | None) -> np.ndarray:

@@ -26,12 +26,12 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     import numpy as np
 
+    from ..atomic import write_text_atomic
     from ..errors import InputError
     from ..physics.audit import audit
     from ..physics.trace import PhysicsTrace
     from ..plan import Plan
     from ..rollout import rollout
-    from ..scenario import write_text_atomic
     from .simulate import load_policy
 
     d = Path(args.dir)

@@ -219,7 +219,7 @@ class Reference:
 
         import numpy as np
 
-        from ..scenario import write_text_atomic
+        from ..atomic import write_text_atomic
 
         d = Path(directory)
         self.plan.save(d / "plan.json")

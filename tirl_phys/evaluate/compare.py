@@ -6,8 +6,8 @@ import json
 import os
 from pathlib import Path
 
+from ..atomic import write_text_atomic
 from ..errors import InputError
-from ..scenario import write_text_atomic
 from .paper import paper_solvers, paper_steps, table3
 from .plots import write_plots
 from .report import fmt, load_report

@@ -10,12 +10,12 @@ written atomically.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from ..atomic import atomic_path
 from .paper import table3
 
 STYLES = ("-", "--", ":", "-.")
@@ -49,16 +49,8 @@ def _lines(reports: list[tuple[str, dict]]):
 
 def _save(fig: Figure, path: Path) -> None:
     FigureCanvasAgg(fig)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, format="png", dpi=120)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def plot(reports: list[tuple[str, dict]], metric: str, ylabel: str, path: str | os.PathLike, paper: bool) -> Path:

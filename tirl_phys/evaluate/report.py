@@ -23,7 +23,7 @@ import os
 from collections import defaultdict
 from pathlib import Path
 
-from ..scenario import write_text_atomic
+from ..atomic import write_text_atomic
 from .paper import paper_solvers, paper_steps, table3
 from .records import ENDS, CaseRecord, sort_key
 

@@ -37,9 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_text_atomic
 from ..plan import Plan
 from ..rules import MOVES, step_batch
-from ..scenario import write_text_atomic
 from .footprint import min_clearance
 from .trace import PhysicsTrace
 

@@ -17,15 +17,15 @@ from __future__ import annotations
 import io
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_bytes_atomic, write_text_atomic
 from ..errors import InputError
 from ..plan import Plan
-from ..scenario import Scenario, write_text_atomic
+from ..scenario import Scenario
 
 CONTACT_KINDS = ("robot-robot", "robot-obstacle")
 _ARRAYS = ("time", "step", "pose", "ref_pose", "qpos", "clearance", "track_error", "step_start", "settle_time")
@@ -134,7 +134,7 @@ class PhysicsTrace:
         arrays["plan_actions"] = self.plan.actions
         buf = io.BytesIO()
         np.savez_compressed(buf, **arrays)
-        _write_bytes_atomic(d / "trace.npz", buf.getvalue())
+        write_bytes_atomic(d / "trace.npz", buf.getvalue())
         meta = {
             "version": TRACE_VERSION,
             "scenario": self.scenario.to_dict(),
@@ -193,19 +193,3 @@ class PhysicsTrace:
             info=dict(meta.get("info", {})),
             **{k: arrays[k] for k in _ARRAYS},
         )
-
-
-def _write_bytes_atomic(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a result file should be readable like any other
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

@@ -25,10 +25,10 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import io
 import json
 import os
 import re
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,10 +38,10 @@ import numpy as np
 import torch
 
 from .. import __version__
+from ..atomic import write_bytes_atomic, write_text_atomic
 from ..errors import InputError
 from ..observation import BORDERS, CHANNELS, FOV
 from ..rules import ACTION_NAMES
-from ..scenario import write_text_atomic
 from .networks import NETWORKS, QNetwork, build_network, config_dict, make_config
 from .selection import ActionSelection
 
@@ -175,18 +175,9 @@ def save_checkpoint(
         "extra": dict(extra or {}),
     }
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    write_bytes_atomic(path, buf.getvalue(), fsync=True)
     write_model_card(path, **(card or {}))
     return path
 

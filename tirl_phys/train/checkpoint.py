@@ -11,9 +11,9 @@ from __future__ import annotations
 import hashlib
 import io
 import os
-import tempfile
 from pathlib import Path
 
+from ..atomic import write_bytes_atomic
 from ..errors import InputError
 
 MAGIC = b"TIRL-TRAIN-STATE-1\n"
@@ -30,17 +30,7 @@ def save_state(path: str | os.PathLike, state: dict) -> int:
     torch.save(state, buf)
     payload = buf.getvalue()
     digest = hashlib.blake2b(payload, digest_size=_DIGEST).digest()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(MAGIC + digest + payload)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_bytes_atomic(path, MAGIC + digest + payload, fsync=True)
     return len(payload) + len(MAGIC) + _DIGEST
 
 

@@ -21,7 +21,6 @@ import io
 import json
 import multiprocessing as mp
 import os
-import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -29,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_bytes_atomic
 from ..errors import InputError, ScenarioError
 from ..generate import random_scenario
 from ..observation import CHANNELS, FOV, BatchObserver
@@ -136,15 +136,7 @@ def _atomic_savez(path: Path, **arrays) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buf.getvalue())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_bytes_atomic(path, buf.getvalue())
 
 
 def write_shard(path: Path, stage: int, results: Sequence[dict]) -> None:
@@ -268,7 +260,7 @@ def generate_demos(
 
 def write_index(config: TrainConfig, root: Path) -> dict:
     """Counts over all shards present (so resumed generations report the whole set)."""
-    from ..scenario import write_text_atomic
+    from ..atomic import write_text_atomic
 
     per_stage = []
     for s in range(len(config.stages)):

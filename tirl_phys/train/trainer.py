@@ -452,7 +452,7 @@ class Trainer:
         keep = [
             ln for ln in p.read_text().splitlines() if ln.strip() and json.loads(ln).get("update", 0) <= self.updates
         ]
-        from ..scenario import write_text_atomic
+        from ..atomic import write_text_atomic
 
         write_text_atomic(p, "".join(ln + "\n" for ln in keep))
 
@@ -537,7 +537,7 @@ class Trainer:
             "final_validation": final,
         }
         export_policy(self, self.out / "policy.pt", final["temperature"], summary)
-        from ..scenario import write_text_atomic
+        from ..atomic import write_text_atomic
 
         write_text_atomic(self.out / "summary.json", json.dumps(summary, indent=1) + "\n")
         self.write_reports()
