@@ -32,10 +32,10 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
+from tirl_phys.atomic import write_text_atomic  # noqa: E402
 from tirl_phys.benchmarks import load_dhc  # noqa: E402
 from tirl_phys.distance import distance_tables  # noqa: E402
 from tirl_phys.experts import solve_detailed, validate  # noqa: E402
-from tirl_phys.atomic import write_text_atomic  # noqa: E402
 
 
 def lower_bound(sc) -> int:

@@ -22,6 +22,7 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
+from tirl_phys.atomic import write_text_atomic  # noqa: E402
 from tirl_phys.commands.reproduce import (  # noqa: E402
     DEFAULT_POLICY,
     DEFAULT_SCENARIO,
@@ -33,7 +34,6 @@ from tirl_phys.commands.reproduce import (  # noqa: E402
     summary,
 )
 from tirl_phys.errors import InputError  # noqa: E402
-from tirl_phys.atomic import write_text_atomic  # noqa: E402
 from tirl_phys.scenario import Scenario  # noqa: E402
 
 
