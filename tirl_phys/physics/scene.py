@@ -18,27 +18,11 @@ import mujoco
 import numpy as np
 
 from ..scenario import Scenario
+from ..viz.palette import ROBOT_COLORS
 from . import consts
 from .agv import AgvParams
 from .frames import cell_to_world
 
-#: RGBA per robot index (cycled): the body deck and the goal marker use it; videos and recordings too
-ROBOT_COLORS = np.array(
-    [
-        [0.90, 0.20, 0.20, 1.0],
-        [0.20, 0.50, 0.90, 1.0],
-        [0.20, 0.75, 0.30, 1.0],
-        [0.95, 0.65, 0.10, 1.0],
-        [0.60, 0.30, 0.80, 1.0],
-        [0.10, 0.75, 0.75, 1.0],
-        [0.85, 0.40, 0.65, 1.0],
-        [0.55, 0.55, 0.20, 1.0],
-        [0.95, 0.45, 0.30, 1.0],
-        [0.30, 0.30, 0.65, 1.0],
-        [0.50, 0.80, 0.55, 1.0],
-        [0.65, 0.45, 0.25, 1.0],
-    ]
-)
 OBSTACLE_HEIGHT = 0.3  # m: taller than the AGV (0.13 m + lidar), low enough to see over in a video
 OBSTACLE_RGBA = (0.35, 0.37, 0.42, 1.0)
 FLOOR_RGBA = (0.86, 0.86, 0.84, 1.0)
