@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ..errors import InputError
 from ..generate import random_suite
 from ..grid import BatchGridEnv
@@ -553,20 +554,13 @@ def write_reports(out: str | os.PathLike) -> None:
     rows = [json.loads(ln) for ln in p.read_text().splitlines() if ln.strip()]
     train = [r for r in rows if "loss" in r]
     val = [r for r in rows if "val_greedy" in r]
-    keys = list(dict.fromkeys(k for r in train for k in r))
-    tmp = out / ".metrics.csv.tmp"
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(train)
-    os.replace(tmp, out / "metrics.csv")
-    if val:
-        keys = list(dict.fromkeys(k for r in val for k in r))
-        with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=keys)
-            w.writeheader()
-            w.writerows(val)
-        os.replace(tmp, out / "validation.csv")
+    for name, table in (("metrics.csv", train), ("validation.csv", val)):
+        if table or name == "metrics.csv":  # metrics.csv always exists once metrics do
+            keys = list(dict.fromkeys(k for r in table for k in r))
+            with atomic_path(out / name) as tmp, open(tmp, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=keys)
+                w.writeheader()
+                w.writerows(table)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -587,8 +581,8 @@ def write_reports(out: str | os.PathLike) -> None:
         ax.legend()
         ax.grid(alpha=0.3)
         fig.tight_layout()
-        fig.savefig(out / ".loss.png.tmp.png", dpi=110)
-        os.replace(out / ".loss.png.tmp.png", out / "loss.png")
+        with atomic_path(out / "loss.png", suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=110)
         plt.close(fig)
     if val:
         fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -605,6 +599,6 @@ def write_reports(out: str | os.PathLike) -> None:
         ax.legend()
         ax.grid(alpha=0.3)
         fig.tight_layout()
-        fig.savefig(out / ".validation.png.tmp.png", dpi=110)
-        os.replace(out / ".validation.png.tmp.png", out / "validation.png")
+        with atomic_path(out / "validation.png", suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=110)
         plt.close(fig)
