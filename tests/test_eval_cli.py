@@ -8,17 +8,8 @@ import pytest
 
 from tirl_phys.cli import main
 from tirl_phys.evaluate import EvalOptions, evaluate, load_suite, parse_solver
+from tirl_phys.evaluate.report import without_timing as strip_timing
 from tirl_phys.evaluate.suites import Setting
-
-
-def strip_timing(obj):
-    """The report without elapsed and CPU times (all a resumed / parallel / Ray run may change)."""
-    if isinstance(obj, dict):
-        return {k: strip_timing(v) for k, v in obj.items() if k not in ("wall_s", "cpu_s")}
-    if isinstance(obj, list):
-        return [strip_timing(v) for v in obj]
-    return obj
-
 
 SUITE = "random:12:3,5:0.2:1"
 

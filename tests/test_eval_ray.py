@@ -7,16 +7,7 @@ import dataclasses
 import pytest
 
 from tirl_phys.evaluate import EvalOptions, evaluate, load_suite, parse_solver
-
-
-def strip_timing(obj):
-    """The report without elapsed and CPU times (all a resumed / parallel / Ray run may change)."""
-    if isinstance(obj, dict):
-        return {k: strip_timing(v) for k, v in obj.items() if k not in ("wall_s", "cpu_s")}
-    if isinstance(obj, list):
-        return [strip_timing(v) for v in obj]
-    return obj
-
+from tirl_phys.evaluate.report import without_timing as strip_timing
 
 ray = pytest.importorskip("ray", reason="Ray is the optional extra 'ray' (pip install 'tirl_phys[ray]')")
 

@@ -14,15 +14,7 @@ import pytest
 from tirl_phys.cli import main
 from tirl_phys.errors import InputError
 from tirl_phys.evaluate import EvalOptions, evaluate, load_suite, parse_solver
-
-
-def strip_timing(obj):
-    """The report without elapsed and CPU times (the only thing a resumed run may change)."""
-    if isinstance(obj, dict):
-        return {k: strip_timing(v) for k, v in obj.items() if k not in ("wall_s", "cpu_s")}
-    if isinstance(obj, list):
-        return [strip_timing(v) for v in obj]
-    return obj
+from tirl_phys.evaluate.report import without_timing as strip_timing
 
 
 def case_lines(path):

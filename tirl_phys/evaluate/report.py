@@ -245,3 +245,16 @@ def markdown(report: dict) -> str:
             f"Benchmark: {t['benchmark']}.",
         ]
     return "\n".join(out) + "\n"
+
+
+TIMING_FIELDS = ("wall_s", "cpu_s")
+
+
+def without_timing(obj):
+    """A report (or part of one) without elapsed and CPU times: all that a resumed, parallel or Ray run
+    of the same evaluation may change, so two such reports compare equal."""
+    if isinstance(obj, dict):
+        return {k: without_timing(v) for k, v in obj.items() if k not in TIMING_FIELDS}
+    if isinstance(obj, list):
+        return [without_timing(v) for v in obj]
+    return obj
