@@ -1,8 +1,8 @@
 """Spreading independent work over local processes or a Ray cluster: the one place for both.
 
 Used by the physics evaluation (ORCA runs), the physics validation campaign (fleet runs) and, for Ray,
-the grid evaluation runner (whose local pool is pebble's, for per-task time limits).  Ray is the
-optional extra ``ray``; it is imported only here and only when asked for.
+the grid evaluation runner (whose local pool is pebble's, for per-task time limits) and training's expert
+demos and DAgger relabels.  Ray is the optional extra ``ray``; it is imported only here and only when asked for.
 """
 
 from __future__ import annotations
@@ -34,6 +34,44 @@ def local_map(
             on_result(futures[fut], fut.result())
 
 
+def ray_connect(address: str) -> bool:
+    """Initialise Ray for ``address`` ("" = ``ray.init``'s own discovery, else the cluster's address) unless it is.
+
+    True where this call initialised it (the caller shuts it down, or leaves it to Ray's exit handler: a
+    caller that maps many times, like the trainer's DAgger rounds, connects once, since restarting Ray in one
+    process can crash the interpreter at exit); False where it was already initialised.  A missing Ray or an
+    unreachable cluster is an InputError (one line, exit 2).
+    """
+    try:
+        import ray
+    except ImportError:
+        raise InputError("--ray needs Ray: pip install 'tirl_phys[ray]' (or 'ray[default]')") from None
+    if ray.is_initialized():
+        return False
+    _probe(address)
+    try:
+        ray.init(address=address or None, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    except Exception as exc:  # noqa: BLE001 - any connection failure is the user's address
+        raise InputError(f"--ray {address or '(auto)'}: cannot connect to a Ray cluster ({exc})") from None
+    return True
+
+
+def _probe(address: str, timeout: float = 5.0) -> None:
+    """InputError unless something answers at a "HOST:PORT" (or "ray://HOST:PORT") address.
+
+    Ray itself retries an unreachable cluster for many minutes; "" and names like "auto" are left to it.
+    """
+    import socket
+
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise InputError(f"--ray {address}: cannot connect to a Ray cluster (nothing answers there: {exc})") from None
+
+
 def ray_map(
     fn: Callable[[Any], Any], items: Iterable[Any], address: str, on_result: Callable[[Any, Any], None]
 ) -> None:
@@ -43,17 +81,9 @@ def ray_map(
     A cluster already initialised by the caller is used as it is and left running; one started here
     is shut down when the work ends (also on an error).
     """
-    try:
-        import ray
-    except ImportError:
-        raise InputError("--ray needs Ray: pip install 'tirl_phys[ray]' (or 'ray[default]')") from None
-    started = False
-    if not ray.is_initialized():
-        try:
-            ray.init(address=address or None, include_dashboard=False, log_to_driver=False, configure_logging=False)
-        except Exception as exc:  # noqa: BLE001 - any connection failure is the user's address
-            raise InputError(f"--ray {address or '(auto)'}: cannot connect to a Ray cluster ({exc})") from None
-        started = True
+    started = ray_connect(address)
+    import ray
+
     try:
         remote = ray.remote(num_cpus=1)(fn)
         pending = {remote.remote(item): item for item in items}

@@ -1,4 +1,5 @@
-"""Options shared by commands: video (``reproduce``, ``simulate``), the policy to run (``simulate``, ``audit``)."""
+"""Options shared by commands: video (``reproduce``, ``simulate``), the policy to run (``simulate``, ``audit``),
+``--ray`` (``train``, ``demos``; ``eval`` and ``validate`` have their own copies of the same option)."""
 
 from __future__ import annotations
 
@@ -110,3 +111,17 @@ def fleet_options(args, num_robots: int):
         raise InputError(f"--executor: unknown executor {args.executor!r} (known: {', '.join(EXECUTORS)})")
     fleet = resolve(args.fleet).sample(num_robots, args.fleet_seed)
     return args.executor, fleet, Thresholds.load(args.thresholds)
+
+
+def add_ray_option(p, what: str) -> None:
+    """``--ray [ADDRESS]`` as ``eval`` and ``validate`` parse it: absent None, bare "" (``ray.init()`` finds or
+    starts a cluster), else the cluster's address ("auto", "HOST:PORT", "ray://HOST:PORT")."""
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="ADDRESS",
+        help=f"spread {what} over a Ray cluster (optional extra 'ray'; same results as local); without ADDRESS "
+        "ray.init() finds or starts one",
+    )

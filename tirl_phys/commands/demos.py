@@ -5,6 +5,7 @@ from __future__ import annotations
 from ..errors import InputError
 from ..train import generate_demos, load_config
 from ..train.config import available_configs
+from ._options import add_ray_option
 
 NAME = "demos"
 HELP = "solve a config's random curriculum instances with ODrM* into .npz demo shards (resumable)"
@@ -16,6 +17,7 @@ def add_arguments(p) -> None:
     )
     p.add_argument("--out", required=True, help="demo folder (shards + index.json); rerun to resume")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: the config's)")
+    add_ray_option(p, "the instances (instead of --workers processes)")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -23,7 +25,7 @@ def run(args) -> int:
     config = load_config(args.config)
     if args.workers is not None and args.workers < 1:
         raise InputError("--workers must be at least 1")
-    index = generate_demos(config, args.out, workers=args.workers, progress=not args.no_progress)
+    index = generate_demos(config, args.out, workers=args.workers, progress=not args.no_progress, ray_address=args.ray)
     for s, c in enumerate(index["stages"]):
         st = config.stages[s]
         print(

@@ -10,6 +10,7 @@ HELP = "train a TIRL policy (Double DQN + supervised contrastive imitation of OD
 
 def add_arguments(p) -> None:
     from ..train.config import available_configs
+    from ._options import add_ray_option
 
     p.add_argument(
         "--config", required=True, help=f"committed config name ({', '.join(available_configs())}) or a JSON file"
@@ -28,6 +29,7 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=None, help="override the config's seed")
     p.add_argument("--updates", type=int, default=None, help="override the config's total updates")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (log files only)")
+    add_ray_option(p, "the expert demos and DAgger relabels (instead of the config's demo_workers processes)")
 
 
 def run(args) -> int:
@@ -57,7 +59,15 @@ def run(args) -> int:
     device = args.device
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
-    trainer = Trainer(config, args.out, args.demos, device, resume=args.resume, progress=not args.no_progress)
+    trainer = Trainer(
+        config,
+        args.out,
+        args.demos,
+        device,
+        resume=args.resume,
+        progress=not args.no_progress,
+        ray_address=args.ray,
+    )
     summary = trainer.run()
     final = summary.get("final_validation")
     if final:

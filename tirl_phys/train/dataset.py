@@ -207,9 +207,18 @@ def _worker_init() -> None:
 
 
 def generate_demos(
-    config: TrainConfig, root: str | os.PathLike, workers: int | None = None, progress: bool = True
+    config: TrainConfig,
+    root: str | os.PathLike,
+    workers: int | None = None,
+    progress: bool = True,
+    ray_address: str | None = None,
 ) -> dict:
-    """Solve every stage's demo instances into shards under ``root`` (resumable); returns the counts (index.json)."""
+    """Solve every stage's demo instances into shards under ``root`` (resumable); returns the counts (index.json).
+
+    ``ray_address`` (None: local, ``workers`` processes) spreads the instances over a Ray cluster instead
+    ("" = ``ray.init``'s own discovery, else its address; it stays connected for the process); the shards are
+    the same either way.
+    """
     from tqdm import tqdm
 
     root = Path(root)
@@ -225,7 +234,25 @@ def generate_demos(
     counts = {k: 0 for k in STATUS}
     if total:
         flat = [spec for _, _, specs in todo for spec in specs]
+        if ray_address is not None:
+            from ..cluster import ray_connect
+
+            # before the progress bar, so an unreachable address is one line; connected for the process
+            # (Ray's exit handler ends it), so later calls here and in the trainer reuse the connection
+            ray_connect(ray_address)
         bar = tqdm(total=total, desc="ODrM* demos", unit="inst", disable=not progress, dynamic_ncols=True)
+
+        def count(r: dict) -> None:
+            counts[r["status"]] += 1
+            bar.update(1)
+            bar.set_postfix(solved=counts["solved"], timeout=counts["timeout"])
+
+        if ray_address is not None:
+            try:
+                _demos_on_ray(flat, {(s, b): specs for s, b, specs in todo}, root, ray_address, count)
+            finally:
+                bar.close()
+            return write_index(config, root)
         pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init) if workers > 1 else None
         results = pool.imap(solve_instance, flat) if pool else map(solve_instance, flat)
         try:
@@ -234,15 +261,38 @@ def generate_demos(
                 for _ in specs:
                     r = next(results)
                     got.append(r)
-                    counts[r["status"]] += 1
-                    bar.update(1)
-                    bar.set_postfix(solved=counts["solved"], timeout=counts["timeout"])
+                    count(r)
                 write_shard(shard_path(root, s, block), s, got)
         finally:
             bar.close()
             if pool:
                 pool.terminate()
     return write_index(config, root)
+
+
+def _demos_on_ray(
+    flat: list[InstanceSpec], blocks: dict[tuple[int, int], list[InstanceSpec]], root: Path, address: str, count
+) -> None:
+    """The instances of the missing shards (``blocks``: (stage, block) -> its instances) on Ray.
+
+    A shard is written (atomically) once its block is complete.  Results arrive in any order;
+    :func:`write_shard` sorts a block by instance index, so each shard holds exactly what the local path
+    writes for it (the solve times aside).
+    """
+    from ..cluster import ray_map
+
+    block_of = {(spec.stage, spec.index): key for key, specs in blocks.items() for spec in specs}
+    size = {key: len(specs) for key, specs in blocks.items()}
+    got: dict[tuple[int, int], list[dict]] = {key: [] for key in blocks}
+
+    def on_result(spec: InstanceSpec, r: dict) -> None:
+        key = block_of[(spec.stage, spec.index)]
+        got[key].append(r)
+        count(r)
+        if len(got[key]) == size[key]:
+            write_shard(shard_path(root, *key), key[0], got.pop(key))
+
+    ray_map(solve_instance, flat, address, on_result)
 
 
 def write_index(config: TrainConfig, root: Path) -> dict:
@@ -307,13 +357,30 @@ def _relabel_job(job: tuple) -> Demo | None:
     return relabel(*job)
 
 
-def relabel_many(jobs: Sequence[tuple], workers: int = 1) -> list[Demo | None]:
+def _relabel_numbered(item: tuple[int, tuple]) -> Demo | None:
+    return relabel(*item[1])
+
+
+def relabel_many(jobs: Sequence[tuple], workers: int = 1, ray_address: str | None = None) -> list[Demo | None]:
     """:func:`relabel` over argument tuples, in order; ``workers`` > 1 spreads them over processes.
 
-    The same result either way (each relabel is a deterministic function of its arguments) unless a search
+    ``ray_address`` (not None) spreads them over a Ray cluster instead ("" = ``ray.init``'s own discovery; it
+    stays connected for the process).
+    The same result every way (each relabel is a deterministic function of its arguments) unless a search
     hits its wall-clock limit, which a loaded machine reaches sooner.
     """
     jobs = list(jobs)
+    if ray_address is not None and jobs:
+        from ..cluster import ray_connect, ray_map
+
+        ray_connect(ray_address)  # connected for the process: DAgger rounds must not restart Ray
+        out: list[Demo | None] = [None] * len(jobs)
+
+        def on_result(item: tuple[int, tuple], demo: Demo | None) -> None:
+            out[item[0]] = demo
+
+        ray_map(_relabel_numbered, list(enumerate(jobs)), ray_address, on_result)
+        return out
     if workers <= 1 or len(jobs) <= 1:
         return [relabel(*j) for j in jobs]
     with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=_worker_init) as pool:

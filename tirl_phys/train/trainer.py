@@ -71,6 +71,7 @@ class Trainer:
         device: str = "cpu",
         resume: bool = False,
         progress: bool = True,
+        ray_address: str | None = None,
     ) -> None:
         import torch
 
@@ -87,6 +88,8 @@ class Trainer:
             raise InputError(f"--device must be cpu, cuda or auto, got {device!r}")
         self.device = torch.device(device)
         self.progress = progress
+        # a run-time option like the device, never in the config or checkpoints: the results do not depend on it
+        self.ray_address = ray_address  # None: local processes; else demos and DAgger relabels on a Ray cluster
         ckpt_path = self.out / CHECKPOINT
         if not resume and ckpt_path.exists():
             raise InputError(f"{ckpt_path} exists: pass --resume to continue that run, or choose another --out")
@@ -121,9 +124,14 @@ class Trainer:
         # --- data
         self.replay = ReplayBuffer(config.replay_capacity)
         self.curriculum = Curriculum.from_config(config)
+        if ray_address is not None:
+            from ..cluster import ray_connect
+
+            # once for the run (left to Ray's exit handler): the demos and every DAgger round use this connection
+            ray_connect(ray_address)
         if not any(self.demos_dir.glob("stage*_shard*.npz")) or state is None:
             # resumable: finished shards are skipped, so this is cheap when the demos already exist
-            ds.generate_demos(config, self.demos_dir, progress=progress)
+            ds.generate_demos(config, self.demos_dir, progress=progress, ray_address=ray_address)
         self.demos = ds.load_demos(self.demos_dir, stages=len(config.stages))
         if not self.demos:
             raise InputError(f"{self.demos_dir}: no solved demonstrations (all instances timed out?)")
@@ -391,7 +399,8 @@ class Trainer:
     def dagger(self) -> int:
         """Roll out the learner (softmax sampling) on current-stage scenarios; relabel visited states with ODrM*.
 
-        The relabels run in ``demo_workers`` processes (the same pool size as the demos).
+        The relabels run in ``demo_workers`` processes (the same pool size as the demos), or on the Ray
+        cluster of ``ray_address``.
         """
         c = self.config
         scs = stage_batch(self.curriculum.current, self.rng, c.dagger_rollouts, c.density)
@@ -412,7 +421,7 @@ class Trainer:
                 jobs.append(
                     (scs[b], pos, self.curriculum.stage, c.demo_epsilon, c.dagger_time_limit, c.dagger_fallback)
                 )
-        new = [d for d in ds.relabel_many(jobs, c.demo_workers) if d is not None]
+        new = [d for d in ds.relabel_many(jobs, c.demo_workers, self.ray_address) if d is not None]
         self._add_dagger(new)
         return len(new)
 
