@@ -29,7 +29,8 @@ def add_arguments(p) -> None:
         nargs="+",
         default=["dhc"],
         metavar="SUITE",
-        help="dhc | movingai DIR | random:SIZE:AGENTS:DENSITY:SEED (default dhc)",
+        help="dhc | movingai DIR | random:SIZE:AGENTS:DENSITY:SEED | maze:SIZE:AGENTS:SEED | "
+        "warehouse:SIZE:AGENTS:SEED (held-out map families, 100 cases unless --cases; default dhc)",
     )
     p.add_argument("--sizes", default=None, help="map sides to keep, e.g. 40,80 (default: all of the suite)")
     p.add_argument("--agents", default=None, help="team sizes to keep, e.g. 4,8,16,32,64 (default: all)")

@@ -3,7 +3,7 @@
     from tirl_phys.evaluate import evaluate, load_suite, parse_solver, EvalOptions
     report = evaluate(parse_solver("greedy"), load_suite("dhc", agents=[4, 8]), "runs/greedy")
 
-Modules: :mod:`.suites` (dhc, movingai DIR, random:...), :mod:`.solvers` (``--solver`` specs,
+Modules: :mod:`.suites` (dhc, movingai DIR, random:..., maze:..., warehouse:...), :mod:`.solvers` (``--solver`` specs,
 policy construction), :mod:`.streams` (per-case random streams: batched == per-case loop),
 :mod:`.episodes` (batched policy episodes, planner cases), :mod:`.records` (per-case results),
 :mod:`.journal` (DIR/cases.jsonl, resume), :mod:`.runner` (tasks, process pool, Ray),

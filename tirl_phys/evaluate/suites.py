@@ -8,7 +8,11 @@ Spec strings (the ``--suite`` argument of ``tirl-phys eval``):
   (a file holding fewer than N is skipped for that size); files with the same map shape and team size
   form one setting;
 - ``random:SIZE:AGENTS:DENSITY:SEED``: :func:`tirl_phys.generate.random_suite` (SIZE and AGENTS
-  may be comma lists; 200 cases unless ``cases`` is given).
+  may be comma lists; 200 cases unless ``cases`` is given);
+- ``maze:SIZE:AGENTS:SEED`` and ``warehouse:SIZE:AGENTS:SEED``: the held-out map families of
+  :mod:`tirl_phys.benchmarks.families` (braided one-cell-corridor mazes, SIZE odd; shelf rows with
+  aisles inside a free border), never used in training (SIZE and AGENTS may be comma lists; 100 cases
+  unless ``cases`` is given).
 
 ``sizes``, ``agents`` and ``cases`` filter every suite alike: keep the settings whose map side is
 in ``sizes`` and whose team size is in ``agents``, and the first ``cases`` cases of each.
@@ -24,12 +28,13 @@ from pathlib import Path
 from ..benchmarks import AGENTS as DHC_AGENTS
 from ..benchmarks import SIZES as DHC_SIZES
 from ..benchmarks import load_dhc
-from ..errors import InputError
+from ..errors import InputError, ScenarioError
 from ..rules import default_max_steps
 from ..scenario import Scenario
 
 DEFAULT_AGENTS = DHC_AGENTS
 RANDOM_CASES = 200  # DHC's count per setting
+FAMILY_CASES = 100  # maze: and warehouse: suites
 
 
 def map_label(shape: tuple[int, int]) -> int | str:
@@ -173,6 +178,42 @@ def random_suite_spec(spec: str, sizes=None, agents=None, cases: int | None = No
     return _finish(spec, settings, None)
 
 
+def family_suite_spec(spec: str, sizes=None, agents=None, cases: int | None = None) -> Suite:
+    """``maze:SIZE:AGENTS:SEED`` or ``warehouse:SIZE:AGENTS:SEED``."""
+    from ..benchmarks.families import family_suite, warehouse_min_side
+
+    parts = spec.split(":")
+    family = parts[0]
+    if len(parts) != 4:
+        raise InputError(f"{family} suite must be {family}:SIZE:AGENTS:SEED, got {spec!r}")
+    _, size_s, agents_s, seed_s = parts
+    side = _ints(size_s, f"{family} suite SIZE")
+    teams = _ints(agents_s, f"{family} suite AGENTS")
+    try:
+        seed = int(seed_s)
+    except ValueError:
+        raise InputError(f"{family} suite SEED must be an integer, got {spec!r}") from None
+    for s in side:
+        if family == "maze" and (s < 5 or s % 2 == 0):
+            raise InputError(f"maze suite SIZE must be odd and >= 5 (cells on the odd coordinates), got {s}")
+        if family == "warehouse" and s < warehouse_min_side():
+            raise InputError(f"warehouse suite SIZE must be >= {warehouse_min_side()}, got {s}")
+    side = tuple(s for s in side if not sizes or s in sizes)
+    teams = tuple(n for n in teams if not agents or n in agents)
+    count = FAMILY_CASES if cases is None else cases
+    if count <= 0:
+        raise InputError(f"--cases must be positive, got {count}")
+    settings = []
+    for s in side:
+        for n in teams:
+            try:
+                scs = family_suite(family, seed, s, n, count)
+            except ScenarioError as exc:  # more agents than the map holds
+                raise InputError(f"{spec}: {family} {s}x{s} with {n} agents: {exc}") from None
+            settings.append(Setting((s, s), n, tuple(scs), tuple(range(len(scs)))))
+    return _finish(spec, settings, None)
+
+
 def load_suite(spec: Sequence[str] | str, sizes=None, agents=None, cases: int | None = None) -> Suite:
     """Parse a suite spec (see the module docstring) into its settings."""
     words = [spec] if isinstance(spec, str) else list(spec)
@@ -187,8 +228,11 @@ def load_suite(spec: Sequence[str] | str, sizes=None, agents=None, cases: int | 
         return movingai_suite(words[1], sizes, agents, cases)
     if head.startswith("random:") and len(words) == 1:
         return random_suite_spec(head, sizes, agents, cases)
+    if head.split(":")[0] in ("maze", "warehouse") and ":" in head and len(words) == 1:
+        return family_suite_spec(head, sizes, agents, cases)
     raise InputError(
-        f"unknown suite {' '.join(words)!r} (expected dhc, movingai DIR or random:SIZE:AGENTS:DENSITY:SEED)"
+        f"unknown suite {' '.join(words)!r} (expected dhc, movingai DIR, random:SIZE:AGENTS:DENSITY:SEED, "
+        "maze:SIZE:AGENTS:SEED or warehouse:SIZE:AGENTS:SEED)"
     )
 
 
