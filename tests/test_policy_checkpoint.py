@@ -22,6 +22,7 @@ from tirl_phys.policy import (
     save_checkpoint,
     write_model_card,
 )
+from tirl_phys.policy.inference import check_observation
 from tirl_phys.policy.onnx_export import example_observation
 
 torch.set_num_threads(1)
@@ -52,11 +53,12 @@ def test_round_trip_gives_identical_q_values(tmp_path, name):
     path = save_checkpoint(tmp_path / f"{name}.pt", net)
     pol = load(path)
     obs = example_observation(33, seed=2)
+    _, field, prev, pos = check_observation(obs, rank=net.in_channels == 7)  # tirl_p also reads obs.rank
     with torch.no_grad():
         want = net(
-            torch.from_numpy(obs.field).float(),
-            torch.from_numpy(obs.prev_action).float(),
-            torch.from_numpy(obs.position).float(),
+            torch.from_numpy(field).float(),
+            torch.from_numpy(prev).float(),
+            torch.from_numpy(pos).float(),
         ).numpy()
     np.testing.assert_array_equal(Policy.from_network(pol.net).q_values(obs), want)  # bit-identical weights
     np.testing.assert_allclose(pol.q_values(obs), want, rtol=0, atol=1e-6)  # the loaded policy runs a trace

@@ -14,16 +14,16 @@ from tirl_phys.policy.networks import EncoderBlock, attention, make_config, patc
 torch.set_num_threads(1)
 
 
-def _inputs(B: int, seed: int = 0):
+def _inputs(B: int, seed: int = 0, channels: int = 6):
     g = torch.Generator().manual_seed(seed)
-    field = (torch.rand(B, 6, 9, 9, generator=g) < 0.3).float()
+    field = (torch.rand(B, channels, 9, 9, generator=g) < 0.3).float()
     prev = torch.eye(5)[torch.randint(0, 5, (B,), generator=g)]
     pos = torch.randint(0, 80, (B, 2), generator=g).float()
     return field, prev, pos
 
 
 def test_registry_names_and_configs():
-    assert network_names() == ("tirl", "tirl_pe", "res2", "dhc_cnn")
+    assert network_names() == ("tirl", "tirl_p", "tirl_pe", "res2", "dhc_cnn")
     for name, entry in NETWORKS.items():
         net = build_network(name)
         assert net.name == name and isinstance(net, entry.cls)
@@ -35,7 +35,7 @@ def test_registry_names_and_configs():
 @pytest.mark.parametrize("name", network_names())
 def test_shapes_and_gradients(name):
     net = build_network(name, seed=0)
-    field, prev, pos = _inputs(7)
+    field, prev, pos = _inputs(7, channels=net.in_channels)
     q = net(field, prev, pos)
     assert q.shape == (7, 5) and q.dtype == torch.float32 and torch.isfinite(q).all()
     q.sum().backward()
@@ -50,7 +50,7 @@ def test_seeded_build_is_deterministic_and_isolated(name):
     c = build_network(name, seed=6)
     torch.manual_seed(123)
     assert torch.equal(torch.rand(1), before), "a seeded build leaves the global RNG alone"
-    x = _inputs(4)
+    x = _inputs(4, channels=a.in_channels)
     assert torch.equal(a(*x), b(*x))
     assert not torch.equal(a(*x), c(*x))
 
@@ -111,7 +111,7 @@ def test_tirl_pe_ignores_patch_order_and_tirl_does_not():
 @pytest.mark.parametrize("name", network_names())
 def test_previous_action_and_position_are_inputs(name):
     net = build_network(name, seed=0)
-    field, prev, pos = _inputs(4)
+    field, prev, pos = _inputs(4, channels=net.in_channels)
     q = net(field, prev, pos)
     assert not torch.allclose(q, net(field, prev.roll(1, dims=1), pos), atol=1e-6)
     assert not torch.allclose(q, net(field, prev, pos + 10), atol=1e-6)

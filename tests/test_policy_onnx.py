@@ -31,7 +31,8 @@ def exported(tmp_path_factory):
     root = tmp_path_factory.mktemp("onnx")
     out = {}
     for name in network_names():
-        pol = Policy.from_network(build_network(name, seed=2), ObservationSpec(border="free"))
+        net = build_network(name, seed=2)
+        pol = Policy.from_network(net, ObservationSpec(border="free", channels=net.in_channels))
         out[name] = (pol, export_onnx(pol, root / f"{name}.onnx"))
     return out
 

@@ -79,7 +79,7 @@ def test_invalid_plan_is_detected(monkeypatch):
     assert (steps[differs.any(axis=1)] == 2).all() and differs[list(steps).index(2)].all()  # the rules bounce both
     # the demo generator refuses such an expert plan instead of training on it
     monkeypatch.setattr(ds, "instance_scenario", lambda spec: sc)
-    monkeypatch.setattr(ds, "solve_expert_detailed", lambda sc_, eps, limit: (plan, ds.SOLVED))
+    monkeypatch.setattr(ds, "solve_expert_detailed", lambda sc_, eps, limit, expert="odrmstar": (plan, ds.SOLVED))
     spec = ds.InstanceSpec(0, 0, 0, (5, 5), (2, 2), (0.0, 0.0), 10.0, 1.0)
     assert ds.solve_instance(spec)["status"] == ds.INVALID
 
@@ -111,7 +111,7 @@ def test_shards_round_trip_and_resume(tmp_path):
 
 
 def test_timeouts_are_skipped_and_counted(tmp_path, monkeypatch):
-    monkeypatch.setattr(ds, "solve_expert_detailed", lambda sc, eps, limit: (None, ds.TIMEOUT))
+    monkeypatch.setattr(ds, "solve_expert_detailed", lambda sc, eps, limit, expert="odrmstar": (None, ds.TIMEOUT))
     cfg = load_config("tiny").replace(stages=({"sides": (6, 6), "agents": (2, 2), "demo_instances": 4},))
     idx = ds.generate_demos(cfg.replace(demo_workers=1), tmp_path, progress=False)
     assert idx["stages"][0]["timeout"] == 4 and idx["stages"][0]["solved"] == 0
@@ -146,7 +146,7 @@ def test_replay_ring_and_state_round_trip():
     clone = ReplayBuffer.from_state_dict(buf.state_dict())
     a, b = buf.sample(np.random.default_rng(5), 32), clone.sample(np.random.default_rng(5), 32)
     for k in vars(a):
-        assert np.array_equal(getattr(a, k), getattr(b, k))
+        assert np.array_equal(getattr(a, k), getattr(b, k), equal_nan=True)  # discount: NaN = not given
 
 
 def test_checkpoint_corruption_is_refused(tmp_path):

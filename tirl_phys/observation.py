@@ -9,6 +9,13 @@ where heuristic channel d is 1 at a free cell iff its neighbour in direction d i
 inside the map and strictly closer (BFS) to the agent's own goal.  Plus the
 one-hot previous action (5) and the agent's [row, col] (2), kept by the env.
 
+Right of way (``rank``, bool[..., 9, 9], the 7th input channel of the ``tirl_p`` network): the cells
+of the view that hold a robot with a *lower index* than the observer.  The step rules give right of
+way by index (the lowest index wins a vertex conflict), and robots carry visible IDs, so this is
+local perception, not communication.  Indices carry no other information: agents are placed one
+after another at uniformly random cells (:func:`tirl_phys.generate.place_agents`), so an index is a
+random permutation of the team in every episode.
+
 Border padding (outside the map):
 - ``"wall"`` (project default): outside cells are obstacles (channel 1 = 1), as
   the physical border of a warehouse is a wall;
@@ -31,6 +38,7 @@ from .rules import NUM_ACTIONS
 FOV = 9
 RADIUS = FOV // 2
 CHANNELS = 6
+RANK_CHANNEL = "outranking_agents"  # name of the right-of-way channel (tirl_p's 7th)
 BORDERS = ("wall", "free")
 _STATIC = 5  # static channels per cell: obstacle + 4 heuristic
 
@@ -125,6 +133,20 @@ class BatchObserver:
         return out.view(bool)
 
 
+def outranking(positions: np.ndarray) -> np.ndarray:
+    """bool[B, N, 9, 9]: for agent i, the cells of its view that hold an agent j < i (positions int[B, N, 2])."""
+    pos = np.asarray(positions, dtype=np.int64)
+    B, N = pos.shape[:2]
+    out = np.zeros((B, N, FOV, FOV), dtype=bool)
+    if N < 2:
+        return out
+    d = pos[:, None, :, :] - pos[:, :, None, :]  # [B, i, j, 2]: where j is seen from i
+    near = (np.abs(d) <= RADIUS).all(axis=-1) & np.tri(N, N, -1, dtype=bool)  # [B, i, j]: in view and j < i
+    b, i, j = np.nonzero(near)
+    out[b, i, d[b, i, j, 0] + RADIUS, d[b, i, j, 1] + RADIUS] = True
+    return out
+
+
 def observe(obstacles: np.ndarray, positions: np.ndarray, goals: np.ndarray, border: str = "wall") -> np.ndarray:
     """Observation field of one scenario: bool[N, 6, 9, 9]."""
     ob = BatchObserver(border)
@@ -137,12 +159,15 @@ class Observation:
     """Observations of agents, with any leading batch axes ``[...]``.
 
     field bool[..., 6, 9, 9]; prev_action bool[..., 5] (one-hot; stay before the first step);
-    position int[..., 2] ([row, col]).  The policy takes the flat form ``[B, ...]``.
+    position int[..., 2] ([row, col]); rank bool[..., 9, 9] (robots in view with a lower index, see the
+    module docstring; None where the builder did not know the indices: only ``tirl_p`` needs it).
+    The policy takes the flat form ``[B, ...]``.
     """
 
     field: np.ndarray
     prev_action: np.ndarray
     position: np.ndarray
+    rank: np.ndarray | None = None
 
     def flat(self) -> Observation:
         """Merge all leading axes: [B*N, ...]."""
@@ -150,6 +175,16 @@ class Observation:
             self.field.reshape((-1,) + self.field.shape[-3:]),
             self.prev_action.reshape(-1, NUM_ACTIONS),
             self.position.reshape(-1, 2),
+            None if self.rank is None else self.rank.reshape(-1, FOV, FOV),
+        )
+
+    def take(self, index) -> Observation:
+        """The observations ``[index]`` of every part (a slice, a mask or indices over the first axis)."""
+        return Observation(
+            self.field[index],
+            self.prev_action[index],
+            self.position[index],
+            None if self.rank is None else self.rank[index],
         )
 
     def __len__(self) -> int:
@@ -157,6 +192,7 @@ class Observation:
 
 
 def make_observation(observer: BatchObserver, positions: np.ndarray, prev_actions: np.ndarray) -> Observation:
-    """Full observation of B x N agents: positions int[B, N, 2], prev_actions int[B, N]."""
+    """Full observation of B x N agents (index order = right of way): positions int[B, N, 2], prev_actions int[B, N]."""
     onehot = np.eye(NUM_ACTIONS, dtype=bool)[np.asarray(prev_actions, dtype=np.int64)]
-    return Observation(observer(positions), onehot, np.asarray(positions, dtype=np.int64).copy())
+    positions = np.asarray(positions, dtype=np.int64)
+    return Observation(observer(positions), onehot, positions.copy(), outranking(positions))

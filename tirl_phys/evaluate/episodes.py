@@ -21,7 +21,6 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..grid.env import BatchGridEnv
-from ..observation import Observation
 from ..plan import Plan
 from ..rollout import RepeatDetector, new_decision_state
 from ..scenario import Scenario
@@ -125,7 +124,7 @@ def policy_episodes(
         emit(int(b))
     while env.active.any():
         act = np.flatnonzero(env.active)  # [A]
-        sub = Observation(obs.field[act], obs.prev_action[act], obs.position[act]).flat()  # [A*N, ...]
+        sub = obs.take(act).flat()  # [A*N, ...]
         actions = np.zeros((B, N), dtype=np.int64)
         joint = None
         if shield_state is not None:  # the collision shield decides from the joint state of the active cases

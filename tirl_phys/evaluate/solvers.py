@@ -3,7 +3,7 @@
 - ``policy:PATH``: a checkpoint, loaded with :func:`tirl_phys.policy.load` (or an ONNX export,
   ``PATH.onnx``, run by :class:`tirl_phys.policy.OnnxPolicy`); ``selection`` and ``temperature``
   override the action selection stored in it;
-- ``odrmstar[:EPS]`` (inflation, default 10), ``cbs``, ``pibt``, ``lacam[:REFINE]`` (seconds of
+- ``odrmstar[:EPS]`` (inflation, default 10), ``cbs``, ``pibt``, ``priority``, ``lacam[:REFINE]`` (seconds of
   LaCAM* refinement after the first solution, default 0) and ``portfolio[:EPS]`` (ODrM*, then
   LaCAM when ODrM* runs out of time): centralized planners from :func:`tirl_phys.experts.solve`,
   run under a per-case time limit;
@@ -28,7 +28,7 @@ from pathlib import Path
 from ..baselines import BASELINES, GreedyPolicy, RandomPolicy
 from ..errors import InputError
 
-PLANNERS = ("odrmstar", "cbs", "pibt", "lacam", "portfolio")
+PLANNERS = ("odrmstar", "cbs", "pibt", "lacam", "portfolio", "priority")
 DEFAULT_EPSILON = 10.0
 RUNS = ("main", "greedy")
 
@@ -108,7 +108,7 @@ def parse_solver(
         )
     head, _, arg = text.partition(":")
     if head in PLANNERS:
-        if head in ("cbs", "pibt"):
+        if head in ("cbs", "pibt", "priority"):
             if arg:
                 raise InputError(f"{head} takes no parameter, got {text!r}")
             return SolverSpec("planner", head)

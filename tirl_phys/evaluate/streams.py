@@ -163,7 +163,5 @@ class BatchActor:
             sl = slice(j * self.n, (j + 1) * self.n)
             self.calls += 1
             one = None if joint is None else (*(x[j : j + 1] for x in joint[:3]), joint[3], cases[j : j + 1])
-            out.append(
-                decide(self.policy, Observation(obs.field[sl], obs.prev_action[sl], obs.position[sl]), g, self.n, one)
-            )
+            out.append(decide(self.policy, obs.take(sl), g, self.n, one))
         return np.concatenate(out)

@@ -10,7 +10,7 @@ from ..plan import Plan
 from ..scenario import Scenario
 from .result import CLOCKS, SolveResult
 
-SOLVERS = ("odrmstar", "cbs", "pibt", "lacam", "portfolio")
+SOLVERS = ("odrmstar", "cbs", "pibt", "lacam", "portfolio", "priority")
 PORTFOLIO_SHARE = 0.5  # of the time limit that the portfolio gives ODrM* before it turns to LaCAM
 
 
@@ -31,6 +31,8 @@ def solve_detailed(
     - "pibt": PIBT as a planner (not complete: a livelock past ``max_steps``, default the map's
       step limit, is a ``timeout``); "lacam": LaCAM with PIBT (complete; ``refine`` > 0 seconds of
       LaCAM* refinement after the first solution); ``seed``: their random tie-breaks;
+    - "priority": prioritised planning in index order (agent 0 first; not complete: an order without a
+      plan is ``no_solution`` for that order), the labeller of the right-of-way policy ``tirl_p``;
     - "portfolio": ODrM* for :data:`PORTFOLIO_SHARE` of the time limit, then LaCAM for the rest
       when ODrM* ran out of time (an ODrM* proof of unsolvability is final).
 
@@ -72,6 +74,10 @@ def solve_detailed(
         from .lacam import solve_lacam
 
         return solve_lacam(scenario, time_limit=time_limit, clock=clock, refine=refine, seed=seed)
+    if solver == "priority":
+        from .priority import solve_priority
+
+        return solve_priority(scenario, time_limit=time_limit, clock=clock, max_steps=max_steps)
     if solver == "portfolio":
         return _portfolio(scenario, epsilon, time_limit, clock, refine, seed)
     raise InputError(f"unknown solver {solver!r} (choose from {', '.join(SOLVERS)})")

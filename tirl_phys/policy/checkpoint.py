@@ -40,7 +40,7 @@ import torch
 from .. import __version__
 from ..atomic import write_bytes_atomic, write_text_atomic
 from ..errors import InputError
-from ..observation import BORDERS, CHANNELS, FOV
+from ..observation import BORDERS, CHANNELS, FOV, RANK_CHANNEL
 from ..rules import ACTION_NAMES
 from .networks import NETWORKS, QNetwork, build_network, config_dict, make_config
 from .selection import ActionSelection
@@ -51,6 +51,8 @@ TRAINING_STATE_MAGIC = b"TIRL-TRAIN-STATE-1\n"
 FORMAT_VERSION = 1
 CARD_FORMAT = "tirl_phys.model_card"
 CHANNEL_NAMES = ("agents", "obstacles", "heuristic_up", "heuristic_down", "heuristic_left", "heuristic_right")
+#: the layouts a network may be trained on: the observation, or it plus the right-of-way channel (tirl_p)
+LAYOUTS = {CHANNELS: CHANNEL_NAMES, CHANNELS + 1: CHANNEL_NAMES + (RANK_CHANNEL,)}
 
 
 @dataclass(frozen=True)
@@ -65,12 +67,18 @@ class ObservationSpec:
     def __post_init__(self) -> None:
         if self.border not in BORDERS:
             raise ValueError(f"observation border must be one of {BORDERS}, got {self.border!r}")
+        if self.channels not in LAYOUTS:
+            raise ValueError(f"observation channels must be one of {sorted(LAYOUTS)}, got {self.channels!r}")
         object.__setattr__(self, "actions", tuple(self.actions))
+
+    @property
+    def channel_names(self) -> tuple[str, ...]:
+        return LAYOUTS[self.channels]
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["actions"] = list(self.actions)
-        d["channel_names"] = list(CHANNEL_NAMES)
+        d["channel_names"] = list(self.channel_names)
         return d
 
     @classmethod
@@ -81,20 +89,23 @@ class ObservationSpec:
         border = d.get("border")
         if border not in BORDERS:
             raise InputError(f"{source}: observation border {border!r} is not one of {', '.join(BORDERS)}")
-        if d.get("fov") != FOV or d.get("channels") != CHANNELS:
+        if d.get("fov") != FOV or d.get("channels") not in LAYOUTS:
             raise InputError(
                 f"{source}: trained on a {d.get('fov')}x{d.get('fov')} view with {d.get('channels')} channels; "
-                f"this project observes {FOV}x{FOV} with {CHANNELS}"
+                f"this project observes {FOV}x{FOV} with {' or '.join(map(str, LAYOUTS))}"
             )
+        channels = d["channels"]
         actions = tuple(d.get("actions") or ())
         if actions != ACTION_NAMES:
             raise InputError(
                 f"{source}: action numbering {list(actions)} differs from the project's {list(ACTION_NAMES)}"
             )
         names = d.get("channel_names")
-        if names is not None and tuple(names) != CHANNEL_NAMES:
-            raise InputError(f"{source}: channel layout {list(names)} differs from the project's {list(CHANNEL_NAMES)}")
-        return cls(border=border)
+        if names is not None and tuple(names) != LAYOUTS[channels]:
+            raise InputError(
+                f"{source}: channel layout {list(names)} differs from the project's {list(LAYOUTS[channels])}"
+            )
+        return cls(border=border, channels=channels)
 
 
 @dataclass(frozen=True)
@@ -159,7 +170,9 @@ def save_checkpoint(
     """
     if not isinstance(net, QNetwork) or net.name not in NETWORKS:
         raise TypeError(f"save_checkpoint needs a registry network (tirl_phys.policy.networks), got {type(net)}")
-    spec = spec or ObservationSpec()
+    spec = spec or ObservationSpec(channels=net.in_channels)
+    if spec.channels != net.in_channels:
+        raise ValueError(f"network {net.name!r} takes {net.in_channels} channels, the spec says {spec.channels}")
     selection = selection or ActionSelection()
     state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
     payload = {
@@ -229,6 +242,11 @@ def read_checkpoint(path: str | os.PathLike) -> Checkpoint:
     except InputError as exc:
         raise InputError(f"{src}: {exc}") from None
     spec = ObservationSpec.from_dict(raw.get("observation"), src)
+    if spec.channels != NETWORKS[name].cls.in_channels:
+        raise InputError(
+            f"{src}: network {name!r} takes {NETWORKS[name].cls.in_channels} channels, its observation spec says "
+            f"{spec.channels}"
+        )
     selection = ActionSelection.from_dict(raw.get("selection", {}), f"{src}: action selection")
     state = raw.get("state_dict")
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):

@@ -35,8 +35,13 @@ from .selection import ActionSelection, select_actions
 INFERENCE_CHUNK = 512
 
 
-def check_observation(obs: Observation) -> tuple[tuple[int, ...], np.ndarray, np.ndarray, np.ndarray]:
-    """Leading shape + flat field [B,6,9,9], prev_action [B,5], position [B,2]; ValueError if malformed."""
+def check_observation(
+    obs: Observation, rank: bool = False
+) -> tuple[tuple[int, ...], np.ndarray, np.ndarray, np.ndarray]:
+    """Leading shape + flat field [B,C,9,9], prev_action [B,5], position [B,2]; ValueError if malformed.
+
+    ``rank``: append the right-of-way channel (C = 7, for tirl_p) from ``obs.rank``; otherwise C = 6.
+    """
     field = np.asarray(obs.field)
     if field.ndim < 4 or field.shape[-3:] != (CHANNELS, FOV, FOV):
         raise ValueError(f"observation field must be [..., {CHANNELS}, {FOV}, {FOV}], got {list(field.shape)}")
@@ -49,7 +54,16 @@ def check_observation(obs: Observation) -> tuple[tuple[int, ...], np.ndarray, np
             f"position {list(pos.shape)}"
         )
     B = int(np.prod(lead))
-    return lead, field.reshape(B, CHANNELS, FOV, FOV), prev.reshape(B, NUM_ACTIONS), pos.reshape(B, 2)
+    field = field.reshape(B, CHANNELS, FOV, FOV)
+    if rank:
+        if obs.rank is None or np.shape(obs.rank) != lead + (FOV, FOV):
+            got = None if obs.rank is None else list(np.shape(obs.rank))
+            raise ValueError(
+                f"this network needs the right-of-way channel: observation rank must be {list(lead) + [FOV, FOV]}, "
+                f"got {got}"
+            )
+        field = np.concatenate([field, np.asarray(obs.rank).reshape(B, 1, FOV, FOV)], axis=1)  # [B, 7, 9, 9]
+    return lead, field, prev.reshape(B, NUM_ACTIONS), pos.reshape(B, 2)
 
 
 class Policy:
@@ -64,12 +78,14 @@ class Policy:
         frozen: bool = False,
     ) -> None:
         self.net = net
-        self.spec = spec or ObservationSpec()
+        self.spec = spec or ObservationSpec(channels=net.in_channels)
+        if self.spec.channels != net.in_channels:
+            raise ValueError(f"network {net.name!r} takes {net.in_channels} channels, the spec says {self.spec.channels}")
         self.selection = selection or ActionSelection()
         self.metadata = dict(metadata or {})
         self._rng = np.random.default_rng(self.selection.seed)
         self.chunk = INFERENCE_CHUNK
-        self._field_buf = torch.empty(0, CHANNELS, FOV, FOV)  # grows to the largest batch seen
+        self._field_buf = torch.empty(0, net.in_channels, FOV, FOV)  # grows to the largest batch seen
         #: frozen policies (loaded checkpoints: fixed weights) run a traced graph, live ones the module
         self.frozen = frozen
         self._forward = _trace(net) if frozen else net
@@ -103,7 +119,7 @@ class Policy:
     def _field(self, field: np.ndarray) -> torch.Tensor:
         B = field.shape[0]
         if self._field_buf.shape[0] < B:
-            self._field_buf = torch.empty(B, CHANNELS, FOV, FOV)
+            self._field_buf = torch.empty(B, self.net.in_channels, FOV, FOV)
         buf = self._field_buf[:B]
         src = torch.from_numpy(np.ascontiguousarray(field))
         buf.copy_(src)  # bool/uint8 -> float32 in one pass, into reused memory
@@ -111,7 +127,7 @@ class Policy:
 
     def q_values(self, obs: Observation) -> np.ndarray:
         """float32[..., 5] Q-values for every robot in ``obs`` (leading axes kept)."""
-        lead, field, prev, pos = check_observation(obs)
+        lead, field, prev, pos = check_observation(obs, rank=self.net.in_channels > CHANNELS)
         with torch.inference_mode():
             f = self._field(field)
             p = torch.from_numpy(np.ascontiguousarray(prev)).to(torch.float32)
@@ -164,7 +180,7 @@ def _trace(net: QNetwork):
     """
     if next(net.parameters()).device.type != "cpu":
         return net
-    example = (torch.zeros(2, CHANNELS, FOV, FOV), torch.zeros(2, NUM_ACTIONS), torch.zeros(2, 2))
+    example = (torch.zeros(2, net.in_channels, FOV, FOV), torch.zeros(2, NUM_ACTIONS), torch.zeros(2, 2))
     try:
         with warnings.catch_warnings(), torch.no_grad():
             warnings.simplefilter("ignore")  # TorchScript's deprecation notice

@@ -3,7 +3,9 @@
 Every network maps one robot's local observation to 5 Q-values (the rules' action
 numbering: 0 stay, 1 up, 2 down, 3 left, 4 right):
 
-    forward(field float[B, 6, 9, 9], prev_action float[B, 5], position float[B, 2]) -> q float[B, 5]
+    forward(field float[B, C, 9, 9], prev_action float[B, 5], position float[B, 2]) -> q float[B, 5]
+
+with C = ``in_channels``: 6 (DHC's view), 7 for ``tirl_p`` (the view + the right-of-way channel).
 
 Names (``NETWORKS``):
 
@@ -13,6 +15,9 @@ Names (``NETWORKS``):
   learnable positional embeddings (10 x dim) are added, ``depth`` pre-norm encoder
   blocks follow (LN -> multi-head self-attention -> residual, LN -> MLP -> residual),
   then a final LN and an MLP head on the action token's output give the 5 Q-values.
+- ``"tirl_p"``: TIRL-P (beyond the paper): TIRL with a 7th input channel, the robots in view that
+  outrank the observer (a lower index: the rules' right of way; :func:`tirl_phys.observation.outranking`),
+  trained on labels that give way in the same order (:mod:`tirl_phys.experts.priority`).
 - ``"tirl_pe"``: TIRL/PE ablation, identical but without positional embeddings.
 - ``"res2"``: Res-2 ablation, a ResNet-like CNN in place of the Transformer.
 - ``"dhc_cnn"``: DHC's observation encoder without its communication block and GRU
@@ -129,6 +134,8 @@ class QNetwork(nn.Module):
     """Base of every registered network: knows its registry ``name`` and ``config``."""
 
     name: str = ""
+    #: input channels of ``field``: the 6 of the observation, 7 with the right-of-way channel (tirl_p)
+    in_channels: int = CHANNELS
 
     def __init__(self, config: Any) -> None:
         super().__init__()
@@ -158,10 +165,10 @@ def _mlp_head(dim: int, hidden: int) -> nn.Sequential:
 
 
 def patchify(field: torch.Tensor) -> torch.Tensor:
-    """[B, 6, 9, 9] -> [B, 9, 54]: 3x3 patches row-major, each flattened as (channel, dy, dx)."""
-    B = field.shape[0]
-    x = field.reshape(B, CHANNELS, 3, PATCH, 3, PATCH)  # [B, c, pr, dy, pc, dx]
-    return x.permute(0, 2, 4, 1, 3, 5).reshape(B, NUM_PATCHES, PATCH_DIM)
+    """[B, C, 9, 9] -> [B, 9, C*9]: 3x3 patches row-major, each flattened as (channel, dy, dx)."""
+    B, C = field.shape[:2]
+    x = field.reshape(B, C, 3, PATCH, 3, PATCH)  # [B, c, pr, dy, pc, dx]
+    return x.permute(0, 2, 4, 1, 3, 5).reshape(B, NUM_PATCHES, C * PATCH * PATCH)
 
 
 # --------------------------------------------------------------------------- TIRL
@@ -226,7 +233,7 @@ class TirlNet(QNetwork):
         config = config or TirlConfig()
         super().__init__(config)
         D = config.dim
-        self.patch_embed = nn.Linear(PATCH_DIM, D)
+        self.patch_embed = nn.Linear(self.in_channels * PATCH * PATCH, D)
         self.action_token = nn.Parameter(torch.zeros(1, 1, D))
         self.aux_embed = nn.Linear(AUX_DIM, D)
         self.pos_embed = nn.Parameter(torch.zeros(1, 1 + NUM_PATCHES, D)) if self.positional else None
@@ -267,6 +274,13 @@ class TirlPeNet(TirlNet):
     positional = False
 
 
+class TirlPNet(TirlNet):
+    """TIRL-P: TIRL whose patches also carry the right-of-way channel (7 x 3 x 3 = 63 values each)."""
+
+    name = "tirl_p"
+    in_channels = CHANNELS + 1
+
+
 # --------------------------------------------------------------------------- CNNs
 
 
@@ -292,7 +306,7 @@ class Res2Net(QNetwork):
         config = config or Res2Config()
         super().__init__(config)
         C = config.channels
-        self.stem = nn.Conv2d(CHANNELS, C, 3, padding=1)
+        self.stem = nn.Conv2d(self.in_channels, C, 3, padding=1)
         self.blocks = nn.Sequential(*(ResBlock(C, F.relu) for _ in range(config.blocks)))
         self.reduce = nn.Conv2d(C, config.bottleneck, 1)
         self.fc = nn.Linear(config.bottleneck * FOV * FOV, config.dim)
@@ -317,7 +331,7 @@ class DhcCnnNet(QNetwork):
         super().__init__(config)
         C = config.channels
         self._act = lambda t: F.leaky_relu(t, 0.2)
-        self.stem = nn.Conv2d(CHANNELS, C, 3)  # no padding: 9x9 -> 7x7
+        self.stem = nn.Conv2d(self.in_channels, C, 3)  # no padding: 9x9 -> 7x7
         self.blocks = nn.Sequential(*(ResBlock(C, self._act) for _ in range(config.blocks)))
         self.reduce = nn.Conv2d(C, config.bottleneck, 1)
         side = FOV - 2
@@ -351,6 +365,9 @@ NETWORKS: dict[str, NetworkEntry] = {
     e.name: e
     for e in (
         NetworkEntry("tirl", TirlNet, TirlConfig, "TIRL: Transformer over nine 3x3x6 patches + [action] token"),
+        NetworkEntry(
+            "tirl_p", TirlPNet, TirlConfig, "TIRL-P: TIRL + a right-of-way channel (robots in view with a lower index)"
+        ),
         NetworkEntry("tirl_pe", TirlPeNet, TirlConfig, "TIRL/PE ablation: TIRL without positional embeddings"),
         NetworkEntry("res2", Res2Net, Res2Config, "Res-2 ablation: ResNet-like CNN in place of the Transformer"),
         NetworkEntry("dhc_cnn", DhcCnnNet, DhcCnnConfig, "DHC-style CNN without communication (dueling head)"),

@@ -53,7 +53,8 @@ def example_observation(batch: int, seed: int = 0, size: int = 40) -> Observatio
     field = rng.random((batch, CHANNELS, FOV, FOV)) < np.array([0.1, 0.3, 0.3, 0.3, 0.3, 0.3])[:, None, None]
     prev = np.eye(NUM_ACTIONS, dtype=bool)[rng.integers(0, NUM_ACTIONS, batch)]
     pos = rng.integers(0, size, (batch, 2)).astype(np.int64)
-    return Observation(field, prev, pos)
+    rank = field[:, 0] & (rng.random((batch, FOV, FOV)) < 0.5)  # some of the robots in view outrank the observer
+    return Observation(field, prev, pos, rank)
 
 
 def export_onnx(policy_or_path: Any, out: str | os.PathLike, opset: int = DEFAULT_OPSET) -> Path:
@@ -74,8 +75,10 @@ def export_onnx(policy_or_path: Any, out: str | os.PathLike, opset: int = DEFAUL
         def forward(self, field, prev_action, position):
             return self.net(field.float(), prev_action.float(), position.float())
 
-    ex = example_observation(2)
-    args = (torch.from_numpy(ex.field), torch.from_numpy(ex.prev_action), torch.from_numpy(ex.position))
+    from .inference import check_observation
+
+    _, ex_field, ex_prev, ex_pos = check_observation(example_observation(2), rank=net.in_channels > CHANNELS)
+    args = (torch.from_numpy(ex_field), torch.from_numpy(ex_prev), torch.from_numpy(ex_pos))
     out = Path(out)
     was_training = net.training
     net.eval()
@@ -169,7 +172,7 @@ class OnnxPolicy:
     def q_values(self, obs: Observation) -> np.ndarray:
         from .inference import check_observation
 
-        lead, field, prev, pos = check_observation(obs)
+        lead, field, prev, pos = check_observation(obs, rank=self.spec.channels > CHANNELS)
         feeds = {
             "field": np.ascontiguousarray(field, dtype=bool),
             "prev_action": np.ascontiguousarray(prev, dtype=bool),

@@ -65,6 +65,9 @@ class TrainConfig:
     stages: tuple[StageConfig, ...] = (StageConfig(),)
 
     # ---- expert demonstrations (ODrM*)
+    #: the expert that labels demos and DAgger states: "odrmstar" (the paper's), or "priority" (prioritised
+    #: planning in index order, ODrM* where that order finds no plan: labels that give way by index, for tirl_p)
+    demo_expert: str = "odrmstar"
     #: ODrM* inflation
     demo_epsilon: float = 10.0
     #: ODrM* wall-clock limit per instance (s); instances that time out are skipped and counted
@@ -118,6 +121,13 @@ class TrainConfig:
     snapshot_every: int = 0
 
     # ---- experience collection (DDQN)
+    #: n-step returns for the DDQN term: target = sum_{k<n} gamma^k r_{t+k} + gamma^n Q(s_{t+n}) (cut at the
+    #: episode's end).  1 = the paper's one-step target.  Longer returns carry the value of a wait that lets a
+    #: neighbour pass (its pay-off comes several steps later) without relying on a bootstrapped guess
+    n_step: int = 1
+    #: action selection while collecting: 0 = epsilon-greedy (the paper's); > 0 = softmax sampling at this
+    #: temperature, the deployment selection (greedy rollouts deadlock in crowds and teach nothing about them)
+    collect_temperature: float = 0.0
     #: scenarios stepped together by the batched env
     env_batch: int = 4
     #: env steps between updates (each step adds env_batch * N transitions)
@@ -182,6 +192,12 @@ class TrainConfig:
             raise InputError(f"target_tau must be in [0, 1], got {self.target_tau}")
         if self.dagger_fallback not in ("", "lacam", "portfolio", "pibt"):
             raise InputError(f"dagger_fallback must be '', lacam, portfolio or pibt, got {self.dagger_fallback!r}")
+        if self.demo_expert not in ("odrmstar", "priority"):
+            raise InputError(f"demo_expert must be odrmstar or priority, got {self.demo_expert!r}")
+        if not (isinstance(self.n_step, int) and self.n_step >= 1):
+            raise InputError(f"n_step must be an integer >= 1, got {self.n_step!r}")
+        if self.collect_temperature < 0:
+            raise InputError(f"collect_temperature must be >= 0, got {self.collect_temperature}")
         if self.ce_weight < 0:
             raise InputError(f"ce_weight must be >= 0, got {self.ce_weight}")
         if self.updates < 1 or self.checkpoint_every < 1:

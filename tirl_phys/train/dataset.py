@@ -31,14 +31,23 @@ import numpy as np
 from ..atomic import write_bytes_atomic
 from ..errors import InputError, ScenarioError
 from ..generate import random_scenario
-from ..observation import CHANNELS, FOV, BatchObserver
+from ..observation import CHANNELS, FOV, BatchObserver, outranking
 from ..plan import Plan
 from ..rules import NUM_ACTIONS, STAY
 from ..scenario import Scenario
 from ..validate import ERROR, INVALID, NO_SOLUTION, SOLVED, TIMEOUT, is_valid
 from .config import TrainConfig
 
-FIELD_BITS = CHANNELS * FOV * FOV  # 486 bits -> 61 bytes packed
+FIELD_BITS = CHANNELS * FOV * FOV  # 486 bits -> 61 bytes packed (567 -> 71 with tirl_p's right-of-way channel)
+#: the experts demos can come from: ODrM* (the paper's), or prioritised planning in index order (labels that give
+#: way by index, for tirl_p; ODrM* where the index order finds no plan)
+EXPERTS = ("odrmstar", "priority")
+
+
+def field_bits(channels: int = CHANNELS) -> int:
+    return channels * FOV * FOV
+
+
 UNPLACEABLE = "unplaceable"  # the random draw could not place the agents: no instance
 # an instance's outcome (the planner statuses of tirl_phys.validate); a shard stores the index in this tuple
 STATUS = (SOLVED, TIMEOUT, UNPLACEABLE, INVALID, ERROR, NO_SOLUTION)
@@ -65,6 +74,7 @@ class InstanceSpec:
     density: tuple[float, float]
     epsilon: float
     time_limit: float
+    expert: str = "odrmstar"
 
 
 def instance_scenario(spec: InstanceSpec) -> Scenario:
@@ -81,10 +91,22 @@ def solve_expert(scenario: Scenario, epsilon: float, time_limit: float) -> Plan 
     return solve_expert_detailed(scenario, epsilon, time_limit)[0]
 
 
-def solve_expert_detailed(scenario: Scenario, epsilon: float, time_limit: float) -> tuple[Plan | None, str]:
-    """(plan or None, status) of ODrM* on ``scenario``."""
+def solve_expert_detailed(
+    scenario: Scenario, epsilon: float, time_limit: float, expert: str = "odrmstar"
+) -> tuple[Plan | None, str]:
+    """(plan or None, status) of the expert on ``scenario``.
+
+    ``expert`` "priority": prioritised planning in index order (:mod:`tirl_phys.experts.priority`), and ODrM*
+    with the same limit where the index order finds no plan (the plan's ``solver`` says which one labelled it).
+    """
     from ..experts import solve_detailed  # late: keeps `import tirl_phys.train` light
 
+    if expert == "priority":
+        from ..experts.priority import solve_priority
+
+        res = solve_priority(scenario, time_limit=time_limit)
+        if res.plan is not None:
+            return res.plan.trimmed(), SOLVED
     res = solve_detailed(scenario, solver="odrmstar", epsilon=epsilon, time_limit=time_limit)
     if res.plan is None:
         return None, res.status
@@ -99,7 +121,7 @@ def solve_instance(spec: InstanceSpec) -> dict:
     except ScenarioError:
         return {"index": spec.index, "status": UNPLACEABLE, "time": 0.0}
     try:
-        plan, status = solve_expert_detailed(sc, spec.epsilon, spec.time_limit)
+        plan, status = solve_expert_detailed(sc, spec.epsilon, spec.time_limit, spec.expert)
     except Exception as exc:  # a solver bug must not kill a long generation; it is counted and reported
         return {"index": spec.index, "status": ERROR, "time": time.perf_counter() - t0, "error": repr(exc)[:200]}
     dt = time.perf_counter() - t0
@@ -115,6 +137,7 @@ def solve_instance(spec: InstanceSpec) -> dict:
         "starts": sc.starts,
         "goals": sc.goals,
         "positions": plan.positions,
+        "labeller": plan.solver,
     }
 
 
@@ -155,6 +178,8 @@ def write_shard(path: Path, stage: int, results: Sequence[dict]) -> None:
         positions=cat([r["positions"].reshape(-1, 2) for r in ok]).astype(np.int16)
         if ok
         else np.zeros((0, 2), np.int16),
+        # which planner labelled each solved instance (shards written before it existed: all ODrM*)
+        labeller=np.array([r.get("labeller", "odrmstar") for r in ok], dtype="U16"),
     )
 
 
@@ -166,15 +191,18 @@ def read_shard(path: Path) -> tuple[list[Demo], np.ndarray, np.ndarray]:
             meta, times = z["meta"], z["time"]
             obst = np.unpackbits(z["obstacle_bits"]).astype(bool)
             starts, goals, positions = z["starts"], z["goals"], z["positions"]
+            labeller = z["labeller"].tolist() if "labeller" in z.files else None
     except Exception as exc:
         raise InputError(
             f"{path}: unreadable demo shard ({type(exc).__name__}: {exc}); delete it to regenerate"
         ) from None
     demos = []
-    o = a = p = 0
+    o = a = p = k = 0
     for index, status, H, W, N, T in meta.tolist():
         if STATUS[status] != SOLVED:
             continue
+        solver = labeller[k] if labeller is not None else "odrmstar"
+        k += 1
         sc = Scenario(
             obst[o : o + H * W].reshape(H, W),
             starts[a : a + N].astype(np.int64),
@@ -182,7 +210,7 @@ def read_shard(path: Path) -> tuple[list[Demo], np.ndarray, np.ndarray]:
             1.0,
             f"demo-s{stage}-{index}",
         )
-        plan = Plan(positions[p : p + (T + 1) * N].astype(np.int64).reshape(T + 1, N, 2), solver="odrmstar")
+        plan = Plan(positions[p : p + (T + 1) * N].astype(np.int64).reshape(T + 1, N, 2), solver=solver)
         demos.append(Demo(sc, plan, stage))
         o, a, p = o + H * W, a + N, p + (T + 1) * N
     return demos, meta, times
@@ -196,7 +224,15 @@ def instance_specs(config: TrainConfig, stage: int) -> list[InstanceSpec]:
     st = config.stages[stage]
     return [
         InstanceSpec(
-            config.seed, stage, k, st.sides, st.agents, config.density, config.demo_epsilon, config.demo_time_limit
+            config.seed,
+            stage,
+            k,
+            st.sides,
+            st.agents,
+            config.density,
+            config.demo_epsilon,
+            config.demo_time_limit,
+            config.demo_expert,
         )
         for k in range(st.demo_instances)
     ]
@@ -335,14 +371,16 @@ def relabel(
     epsilon: float,
     time_limit: float,
     fallback: str = "lacam",
+    expert: str = "odrmstar",
 ) -> Demo | None:
     """DAgger: the expert's plan from a joint state the learner visited (same map and goals), or None.
 
-    ODrM* first; where it runs out of time (the jam states the learner most needs labels for) the
-    ``fallback`` planner ("lacam": complete, fast in crowds; "" = drop the state) gets the same limit.
+    The demos' ``expert`` first (ODrM*, or the index order then ODrM*); where it runs out of time (the jam
+    states the learner most needs labels for) the ``fallback`` planner ("lacam": complete, fast in crowds;
+    "" = drop the state) gets the same limit.
     """
     sc = scenario.with_agents(np.asarray(positions, dtype=np.int64), scenario.goals, name=f"{scenario.name}-dagger")
-    plan, status = solve_expert_detailed(sc, epsilon, time_limit)
+    plan, status = solve_expert_detailed(sc, epsilon, time_limit, expert)
     if plan is None and status == TIMEOUT and fallback:
         from ..experts import solve_detailed
 
@@ -390,10 +428,10 @@ def relabel_many(jobs: Sequence[tuple], workers: int = 1, ray_address: str | Non
 # ---------------------------------------------------------------- expert samples
 @dataclass
 class ExpertSamples:
-    """Expert-labelled agent states, observations packed: 61 bytes + a few per sample.
+    """Expert-labelled agent states, observations packed: 61 bytes (71 with the right-of-way channel) + a few.
 
-    field uint8[M, 61] (np.packbits of bool[6, 9, 9]); prev uint8[M]; position int16[M, 2]; label uint8[M];
-    stage uint8[M].
+    field uint8[M, 61 or 71] (np.packbits of bool[C, 9, 9], C = 6, or 7 for tirl_p); prev uint8[M];
+    position int16[M, 2]; label uint8[M]; stage uint8[M].
     """
 
     field: np.ndarray
@@ -406,9 +444,9 @@ class ExpertSamples:
         return len(self.label)
 
     @classmethod
-    def empty(cls) -> ExpertSamples:
+    def empty(cls, channels: int = CHANNELS) -> ExpertSamples:
         return cls(
-            np.zeros((0, (FIELD_BITS + 7) // 8), np.uint8),
+            np.zeros((0, (field_bits(channels) + 7) // 8), np.uint8),
             np.zeros(0, np.uint8),
             np.zeros((0, 2), np.int16),
             np.zeros(0, np.uint8),
@@ -423,14 +461,29 @@ class ExpertSamples:
         return np.bincount(self.stage, minlength=num_stages)
 
 
-def demo_samples(demo: Demo, border: str, keep_idle: float, rng: np.random.Generator) -> ExpertSamples:
-    """Every (time, agent) of a demo as an expert sample; "idle on goal" samples thinned to ``keep_idle``."""
+def pack_fields(field: np.ndarray, rank: np.ndarray | None = None) -> np.ndarray:
+    """bool[M, 6, 9, 9] (+ rank bool[M, 9, 9] for the 7-channel input) -> packed uint8[M, 61 or 71]."""
+    flat = np.asarray(field).reshape(len(field), -1)
+    if rank is not None:
+        flat = np.concatenate([flat, np.asarray(rank).reshape(len(rank), -1)], axis=1)  # [M, 567]
+    return np.packbits(flat, axis=1)
+
+
+def demo_samples(
+    demo: Demo, border: str, keep_idle: float, rng: np.random.Generator, channels: int = CHANNELS
+) -> ExpertSamples:
+    """Every (time, agent) of a demo as an expert sample; "idle on goal" samples thinned to ``keep_idle``.
+
+    ``channels`` 7 appends the right-of-way channel (robots in view with a lower index) to each field.
+    """
     sc, plan = demo.scenario, demo.plan
     T, N = plan.horizon, sc.num_agents
     pos = plan.positions[:T]  # [T, N, 2]: states at which an action was taken
     obs = BatchObserver(border)
     obs.reset(sc.obstacles[None], sc.goals[None])  # static layers once; then one cheap gather per time step
     field = np.concatenate([obs(pos[t][None])[0] for t in range(T)]).reshape(T * N, FIELD_BITS)  # bool[T*N, 486]
+    if channels > CHANNELS:
+        field = np.concatenate([field, outranking(pos).reshape(T * N, FOV * FOV)], axis=1)  # bool[T*N, 567]
     prev = np.concatenate([np.full((1, N), STAY), plan.actions[:-1]]).reshape(-1)  # [T*N]
     label = plan.actions.reshape(-1)
     idle = (label == STAY) & np.all(pos == sc.goals[None], axis=-1).reshape(-1)
@@ -450,21 +503,23 @@ def build_samples(
     keep_idle: float,
     seed: int,
     progress: bool = True,
+    channels: int = CHANNELS,
 ) -> ExpertSamples:
     """Rebuild the observations of all demos (deterministic in ``seed``)."""
     from tqdm import tqdm
 
     rng = np.random.default_rng(seed)
-    parts = [demo_samples(d, border, keep_idle, rng) for d in tqdm(demos, desc="expert samples", disable=not progress)]
-    out = ExpertSamples.empty()
+    bar = tqdm(demos, desc="expert samples", disable=not progress)
+    parts = [demo_samples(d, border, keep_idle, rng, channels) for d in bar]
+    out = ExpertSamples.empty(channels)
     if parts:
         out = ExpertSamples(*(np.concatenate([getattr(p, n) for p in parts]) for n in ExpertSamples.__annotations__))
     return out
 
 
-def unpack_fields(packed: np.ndarray) -> np.ndarray:
-    """uint8[B, 61] -> bool[B, 6, 9, 9]."""
-    return np.unpackbits(packed, axis=1, count=FIELD_BITS).view(bool).reshape(-1, CHANNELS, FOV, FOV)
+def unpack_fields(packed: np.ndarray, channels: int = CHANNELS) -> np.ndarray:
+    """uint8[B, 61 or 71] -> bool[B, C, 9, 9] (C = 6, or 7 with the right-of-way channel)."""
+    return np.unpackbits(packed, axis=1, count=field_bits(channels)).view(bool).reshape(-1, channels, FOV, FOV)
 
 
 def onehot(actions: np.ndarray) -> np.ndarray:

@@ -56,7 +56,7 @@ def export_policy(trainer, path: str | os.PathLike, temperature: float, summary:
     return save_checkpoint(
         path,
         trainer.net,
-        ObservationSpec(border=c.border),
+        ObservationSpec(border=c.border, channels=trainer.net.in_channels),
         ActionSelection("softmax", float(temperature)),
         extra={"train_config": c.name, "updates": summary["updates"]},
         card=card,

@@ -1,6 +1,6 @@
 """Replay buffer of single-agent transitions (parameter sharing: every robot's step is one sample).
 
-Observations are stored bit-packed (61 bytes for the 6x9x9 field), so 100k
+Observations are stored bit-packed (61 bytes for the 6x9x9 field, 71 with tirl_p's 7th channel), so 100k
 transitions take ~14 MB and the whole buffer fits in a training checkpoint:
 ``--resume`` restores it exactly instead of re-collecting.
 """
@@ -28,6 +28,7 @@ class TransitionBatch:
     next_field: np.ndarray
     next_position: np.ndarray
     done: np.ndarray  # float32[B]: 1 where the episode terminated (all agents on goals): no bootstrap
+    discount: np.ndarray  # float32[B]: gamma^k of the bootstrap, k = the steps the return spans (n-step)
 
 
 class ReplayBuffer:
@@ -42,13 +43,16 @@ class ReplayBuffer:
         "next_field": ((PACKED,), np.uint8),
         "next_position": ((2,), np.int16),
         "done": ((), np.float32),
+        "discount": ((), np.float32),
     }
 
-    def __init__(self, capacity: int) -> None:
+    def __init__(self, capacity: int, field_bits: int = FIELD_BITS) -> None:
         if capacity < 1:
             raise ValueError("replay capacity must be positive")
         self.capacity = int(capacity)
-        self.arrays = {k: np.zeros((self.capacity,) + shp, dt) for k, (shp, dt) in self._FIELDS.items()}
+        packed = (int(field_bits) + 7) // 8
+        shapes = {k: ((packed,) if k in ("field", "next_field") else shp, dt) for k, (shp, dt) in self._FIELDS.items()}
+        self.arrays = {k: np.zeros((self.capacity,) + shp, dt) for k, (shp, dt) in shapes.items()}
         self.size = 0
         self.cursor = 0
         self.added = 0  # transitions ever added (a counter for logs)
@@ -66,7 +70,7 @@ class ReplayBuffer:
             n = self.capacity
         idx = (self.cursor + np.arange(n)) % self.capacity
         for k, arr in self.arrays.items():
-            arr[idx] = batch[k]
+            arr[idx] = batch[k] if k in batch else np.nan  # no discount given: the one-step gamma applies
         self.cursor = int((self.cursor + n) % self.capacity)
         self.size = int(min(self.capacity, self.size + n))
         self.added += n
@@ -90,8 +94,10 @@ class ReplayBuffer:
 
     @classmethod
     def from_state_dict(cls, state: dict) -> ReplayBuffer:
-        buf = cls(state["capacity"])
+        buf = cls(state["capacity"], 8 * state["arrays"]["field"].shape[1])
         buf.size, buf.cursor, buf.added = int(state["size"]), int(state["cursor"]), int(state["added"])
         for k, v in state["arrays"].items():
             buf.arrays[k][: buf.size] = v
+        if "discount" not in state["arrays"]:  # buffers saved before n-step returns: one-step transitions
+            buf.arrays["discount"][: buf.size] = np.nan
         return buf

@@ -37,7 +37,7 @@ from ..atomic import atomic_path
 from ..errors import InputError
 from ..generate import random_suite
 from ..grid import BatchGridEnv
-from ..policy.selection import ActionSelection
+from ..policy.selection import ActionSelection, select_actions
 from ..rollout import RepeatDetector, decide
 from ..rules import NUM_ACTIONS
 from ..scenario import Scenario
@@ -112,6 +112,7 @@ class Trainer:
         # --- networks and optimiser
         self.net = pol.build_network(config.network, config.network_kwargs, seed=config.seed).to(self.device)
         self.net.eval()  # train mode only inside update(): collection and validation act in eval mode
+        self.channels = self.net.in_channels  # 6, or 7 with the right-of-way channel (tirl_p)
         self.target = copy.deepcopy(self.net).eval()
         for p in self.target.parameters():
             p.requires_grad_(False)
@@ -119,10 +120,12 @@ class Trainer:
             self._init_from(config.init_from)
         self.opt = torch.optim.AdamW(self.net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
         # inference (collection, validation, DAgger) goes through the same Policy a checkpoint loads into
-        self.policy = pol.Policy.from_network(self.net, pol.ObservationSpec(border=config.border))
+        self.policy = pol.Policy.from_network(
+            self.net, pol.ObservationSpec(border=config.border, channels=self.net.in_channels)
+        )
 
         # --- data
-        self.replay = ReplayBuffer(config.replay_capacity)
+        self.replay = ReplayBuffer(config.replay_capacity, ds.field_bits(self.channels))
         self.curriculum = Curriculum.from_config(config)
         if ray_address is not None:
             from ..cluster import ray_connect
@@ -137,7 +140,9 @@ class Trainer:
             raise InputError(f"{self.demos_dir}: no solved demonstrations (all instances timed out?)")
         self.dagger_demos: list[ds.Demo] = []
         self._dagger_round_sizes: list[int] = []
-        self.samples = ds.build_samples(self.demos, config.border, config.keep_idle_fraction, config.seed, progress)
+        self.samples = ds.build_samples(
+            self.demos, config.border, config.keep_idle_fraction, config.seed, progress, self.channels
+        )
 
         # --- counters
         self.updates = 0
@@ -148,6 +153,7 @@ class Trainer:
         self.val_history: list[dict] = []
         self._acc: dict[str, list[float]] = {}
         self.env: BatchGridEnv | None = None
+        self._pending: list[dict] = []  # n-step: the steps of the running episode batch, flushed when it ends
         self.best: dict | None = None  # best last-stage validation: {"score", "update", "net"}
         if state is not None:
             self._load(state)
@@ -218,34 +224,95 @@ class Trainer:
         self.env = BatchGridEnv(scs, max_steps=c.env_max_steps or None, border=c.border)
 
     def collect(self) -> None:
-        """One env step of every running scenario; transitions into the replay buffer."""
+        """One env step of every running scenario; transitions into the replay buffer (n-step: per episode batch)."""
+        c = self.config
         env = self.env
         B, N = env.batch_size, env.num_agents
         act = env.active  # [B]
         obs = env.observe()
         flat = obs.flat()
         q = self.policy.q_values(flat).reshape(B, N, NUM_ACTIONS)
-        actions = np.argmax(q, axis=-1)  # [B, N]
-        explore = self.rng.random((B, N)) < self.epsilon()
-        actions = np.where(explore, self.rng.integers(0, NUM_ACTIONS, (B, N)), actions)
+        if c.collect_temperature > 0:  # the deployment selection
+            actions = select_actions(q, ActionSelection("softmax", c.collect_temperature), self.rng)  # [B, N]
+        else:
+            actions = np.argmax(q, axis=-1)  # [B, N]
+            explore = self.rng.random((B, N)) < self.epsilon()
+            actions = np.where(explore, self.rng.integers(0, NUM_ACTIONS, (B, N)), actions)
         nobs, rewards, done, _ = env.step(actions)
         m = np.repeat(act, N)  # agents of scenarios that were running
         nflat = nobs.flat()
-        self.replay.add(
-            field=np.packbits(flat.field.reshape(B * N, -1)[m], axis=1),
+        step = dict(
+            field=self._pack(flat, m),
             prev=np.argmax(flat.prev_action[m], axis=-1).astype(np.uint8),
             position=flat.position[m].astype(np.int16),
             action=actions.reshape(-1)[m].astype(np.uint8),
             reward=rewards.reshape(-1)[m],
-            next_field=np.packbits(nflat.field.reshape(B * N, -1)[m], axis=1),
+            next_field=self._pack(nflat, m),
             next_position=nflat.position[m].astype(np.int16),
             done=np.repeat(done, N)[m].astype(np.float32),
+            discount=np.full(int(m.sum()), c.gamma, np.float32),
         )
+        if c.n_step == 1:
+            self.replay.add(**step)
+        else:
+            step["slot"] = np.flatnonzero(m)  # which of the B*N robots each row is
+            step["last"] = np.repeat(~env.active, N)[m]  # the robot's episode ended with this step
+            self._pending.append(step)
         self.env_steps += int(act.sum())
         if not env.active.any():
             self.episodes += B
             self.episode_successes += int(env.done.sum())
+            if c.n_step > 1:
+                self._flush_pending()
             self._new_env()
+
+    def _flush_pending(self) -> None:
+        """n-step transitions of the finished episode batch into the replay buffer (then forget the steps).
+
+        Row (t, robot): R = sum_{k=0}^{e-t} gamma^k r_{t+k} with e = min(t + n - 1, the robot's last step);
+        next state = the one after step e; done = the episode terminated at e; bootstrap discount gamma^(e-t+1).
+        """
+        c = self.config
+        steps, self._pending = self._pending, []
+        if not steps:
+            return
+        T, M = len(steps), self.env.batch_size * self.env.num_agents
+        row = np.full((T, M), -1, dtype=np.int64)  # row of (t, robot) in steps[t], -1 if not running
+        for t, st in enumerate(steps):
+            row[t, st["slot"]] = np.arange(len(st["slot"]))
+        reward = np.zeros((T, M), np.float32)
+        last = np.zeros((T, M), bool)
+        for t, st in enumerate(steps):
+            reward[t, st["slot"]] = st["reward"]
+            last[t, st["slot"]] = st["last"]
+        for t, st in enumerate(steps):
+            slot = st["slot"]  # [R]
+            ret = np.zeros(len(slot), np.float32)
+            end = np.full(len(slot), t, dtype=np.int64)  # e per row
+            open_ = np.ones(len(slot), bool)  # the window is still inside the episode
+            for k in range(c.n_step):
+                if t + k >= T:
+                    break
+                ret[open_] += np.float32(c.gamma**k) * reward[t + k, slot[open_]]
+                end[open_] = t + k
+                open_ &= ~last[t + k, slot]
+            rows = row[end, slot]  # row of step e of each robot
+            nxt = [steps[e] for e in end.tolist()]
+            self.replay.add(
+                field=st["field"],
+                prev=st["prev"],
+                position=st["position"],
+                action=st["action"],
+                reward=ret,
+                next_field=np.stack([s["next_field"][r] for s, r in zip(nxt, rows.tolist())]),
+                next_position=np.stack([s["next_position"][r] for s, r in zip(nxt, rows.tolist())]),
+                done=np.array([s["done"][r] for s, r in zip(nxt, rows.tolist())], np.float32),
+                discount=(c.gamma ** (end - t + 1)).astype(np.float32),
+            )
+
+    def _pack(self, flat, m: np.ndarray) -> np.ndarray:
+        """Packed input fields of ``flat[m]`` (with the right-of-way channel where the net takes it)."""
+        return ds.pack_fields(flat.field[m], flat.rank[m] if self.channels > ds.CHANNELS else None)
 
     # ------------------------------------------------------------------ losses
     def losses(self):
@@ -257,11 +324,11 @@ class Trainer:
         if c.alpha > 0 and len(self.replay) >= max(c.learning_starts, c.batch_rl):
             b = self.replay.sample(self.rng, c.batch_rl)
             pos, npos = self._augment(b.position, b.next_position)
-            q = self._q(self.net, ds.unpack_fields(b.field), b.prev, pos)  # [B, 5]
+            q = self._q(self.net, ds.unpack_fields(b.field, self.channels), b.prev, pos)  # [B, 5]
             with t.no_grad():
                 nprev = b.action
-                q_next_online = self._q(self.net, ds.unpack_fields(b.next_field), nprev, npos)
-                q_next_target = self._q(self.target, ds.unpack_fields(b.next_field), nprev, npos)
+                q_next_online = self._q(self.net, ds.unpack_fields(b.next_field, self.channels), nprev, npos)
+                q_next_target = self._q(self.target, ds.unpack_fields(b.next_field, self.channels), nprev, npos)
             l1 = ddqn_loss(
                 q,
                 t.from_numpy(b.action.astype(np.int64)).to(self.device),
@@ -269,14 +336,16 @@ class Trainer:
                 q_next_online,
                 q_next_target,
                 t.from_numpy(b.done).to(self.device),
-                gamma=c.gamma,
+                gamma=c.gamma if c.n_step == 1 else t.from_numpy(b.discount).to(self.device),
             )
         limit = len(self.samples)
         if c.expert_follows_curriculum:
             limit = int(self.samples.stage_counts(len(c.stages))[: self.curriculum.stage + 1].sum()) or limit
         idx = self.rng.integers(0, limit, c.batch_expert)
         (epos,) = self._augment(self.samples.position[idx])
-        qe = self._q(self.net, ds.unpack_fields(self.samples.field[idx]), self.samples.prev[idx], epos)  # [B, 5]
+        qe = self._q(
+            self.net, ds.unpack_fields(self.samples.field[idx], self.channels), self.samples.prev[idx], epos
+        )  # [B, 5]
         labels = t.from_numpy(self.samples.label[idx].astype(np.int64)).to(self.device)
         l2 = supcon_imitation_loss(qe, labels, tau=c.tau)
         acc = float((qe.argmax(-1) == labels).float().mean())
@@ -419,7 +488,15 @@ class Trainer:
                 if np.all(pos == scs[b].goals):
                     continue
                 jobs.append(
-                    (scs[b], pos, self.curriculum.stage, c.demo_epsilon, c.dagger_time_limit, c.dagger_fallback)
+                    (
+                        scs[b],
+                        pos,
+                        self.curriculum.stage,
+                        c.demo_epsilon,
+                        c.dagger_time_limit,
+                        c.dagger_fallback,
+                        c.demo_expert,
+                    )
                 )
         new = [d for d in ds.relabel_many(jobs, c.demo_workers, self.ray_address) if d is not None]
         self._add_dagger(new)
@@ -430,7 +507,8 @@ class Trainer:
             return
         self.dagger_demos.extend(demos)
         seed = self.config.seed + 7919 * len(self.dagger_demos)
-        self.samples.extend(ds.build_samples(demos, self.config.border, self.config.keep_idle_fraction, seed, False))
+        c = self.config
+        self.samples.extend(ds.build_samples(demos, c.border, c.keep_idle_fraction, seed, False, self.channels))
         if self.config.expert_follows_curriculum:  # keep samples sorted by stage for prefix sampling
             order = np.argsort(self.samples.stage, kind="stable")
             for name in ("field", "prev", "position", "label", "stage"):
@@ -462,6 +540,7 @@ class Trainer:
                 "max_steps": env.max_steps,
                 **{k: getattr(env, k).copy() for k in ("positions", "prev_actions", "steps", "done", "truncated")},
             },
+            "pending": [dict(st) for st in self._pending],
             "dagger_round_sizes": list(self._dagger_round_sizes),
             "dagger_demos": [
                 {"scenario": _scenario_state(d.scenario), "positions": d.plan.positions, "stage": d.stage}
@@ -478,6 +557,7 @@ class Trainer:
         self.opt.load_state_dict(s["opt"])
         self.replay = ReplayBuffer.from_state_dict(s["replay"])
         self.curriculum.load_state_dict(s["curriculum"])
+        self._pending = [dict(st) for st in s.get("pending", [])]
         self._acc = {k: list(v) for k, v in s["acc"].items()}
         self.best = s["best"]
         e = s["env"]
@@ -589,7 +669,7 @@ class Trainer:
         return save_checkpoint(
             path,
             self.net,
-            ObservationSpec(border=self.config.border),
+            ObservationSpec(border=self.config.border, channels=self.net.in_channels),
             ActionSelection("softmax", float(self.config.val_temperature)),
             extra={"train_config": self.config.name, "updates": self.updates},
             card={"training": {"config_name": self.config.name, "snapshot_update": self.updates}},
