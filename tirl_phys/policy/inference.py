@@ -80,7 +80,9 @@ class Policy:
         self.net = net
         self.spec = spec or ObservationSpec(channels=net.in_channels)
         if self.spec.channels != net.in_channels:
-            raise ValueError(f"network {net.name!r} takes {net.in_channels} channels, the spec says {self.spec.channels}")
+            raise ValueError(
+                f"network {net.name!r} takes {net.in_channels} channels, the spec says {self.spec.channels}"
+            )
         self.selection = selection or ActionSelection()
         self.metadata = dict(metadata or {})
         self._rng = np.random.default_rng(self.selection.seed)
