@@ -19,7 +19,7 @@ import sys
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
-def yield_states(demos, border: str):
+def yield_states(demos, border: str, channels: int = 6):
     """(samples, is_yield bool[M], off_goal bool[M]) of the demos: all (time, robot) states."""
     import numpy as np
 
@@ -28,7 +28,7 @@ def yield_states(demos, border: str):
 
     parts, ys, offs = [], [], []
     for d in demos:
-        s = ds.demo_samples(d, border, 1.0, np.random.default_rng(0))
+        s = ds.demo_samples(d, border, 1.0, np.random.default_rng(0), channels)
         pos = d.plan.positions[: d.plan.horizon]  # [T, N, 2]
         act = d.plan.actions  # [T, N]
         off = np.any(pos != d.scenario.goals[None], axis=-1)  # [T, N]
@@ -39,7 +39,7 @@ def yield_states(demos, border: str):
         ys.append((off & (act == STAY) & near_mover).reshape(-1))
         offs.append(off.reshape(-1))
         parts.append(s)
-    out = ds.ExpertSamples.empty()
+    out = ds.ExpertSamples.empty(channels)
     for p in parts:
         out.extend(p)
     return out, np.concatenate(ys), np.concatenate(offs)
@@ -78,9 +78,11 @@ def main(argv=None) -> int:
     rows = []
     for path in args.policies:
         pol = load(path)
-        samples, is_yield, off = yield_states(demos, pol.border)
-        field = ds.unpack_fields(samples.field)
-        obs = Observation(field, ds.onehot(samples.prev), samples.position.astype(np.int64))
+        channels = pol.net.in_channels  # 7: tirl_p also sees who outranks it
+        samples, is_yield, off = yield_states(demos, pol.border, channels)
+        field = ds.unpack_fields(samples.field, channels)
+        rank = field[:, 6] if channels > 6 else None
+        obs = Observation(field[:, :6], ds.onehot(samples.prev), samples.position.astype(np.int64), rank)
         am = np.argmax(pol.q_values(obs), axis=-1)
         lab = samples.label
         rows.append(

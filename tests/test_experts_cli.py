@@ -18,7 +18,7 @@ def tiny(tmp_path):
     return p
 
 
-@pytest.mark.parametrize("solver", ["odrmstar", "cbs", "pibt", "lacam", "portfolio"])
+@pytest.mark.parametrize("solver", ["odrmstar", "cbs", "pibt", "lacam", "portfolio", "priority"])
 def test_plan_prints_the_result_and_writes_a_valid_plan(tiny, tmp_path, capsys, solver):
     out = tmp_path / "plans" / "p.json"
     assert main(["plan", str(tiny), "--solver", solver, "--out", str(out)]) == 0

@@ -251,3 +251,45 @@ def test_tirl_p_trains_on_priority_labels_with_seven_channel_replay(tmp_path):
     assert tr.replay.arrays["field"].shape[1] == 71
     clone = ReplayBuffer.from_state_dict(tr.replay.state_dict())
     assert clone.arrays["field"].shape[1] == 71
+
+
+# ------------------------------------------------------------------ CLI: tirl_p runs wherever a policy runs
+@pytest.fixture(scope="module")
+def tirl_p_ckpt(tmp_path_factory):
+    return save_checkpoint(tmp_path_factory.mktemp("tp") / "tirl_p.pt", build_network("tirl_p", seed=3))
+
+
+def test_eval_and_shield_run_a_tirl_p_policy(tirl_p_ckpt, tmp_path, capsys):
+    from conftest import run_cli
+
+    for extra in ([], ["--shield", "pibt"]):
+        out = tmp_path / f"eval{len(extra)}"
+        code, _, err = run_cli(
+            capsys,
+            "eval",
+            "--solver",
+            f"policy:{tirl_p_ckpt}",
+            "--suite",
+            "random:12:4:0.2:1",
+            "--cases",
+            "2",
+            "--max-steps",
+            "20",
+            "--workers",
+            "1",
+            "--out",
+            out,
+            *extra,
+        )
+        assert code == 0, err
+        rep = json.loads((out / "report.json").read_text())
+        assert rep["solver"].startswith("policy:") and ("shield pibt" in rep["solver"]) == bool(extra)
+        assert rep["results"][0]["cases"] == 2
+
+
+def test_simulate_runs_a_tirl_p_policy_on_the_agvs(tirl_p_ckpt, scenario_file, tmp_path, capsys):
+    from conftest import run_cli
+
+    code, out, err = run_cli(capsys, "simulate", scenario_file, "--policy", tirl_p_ckpt, "--out", tmp_path / "sim")
+    assert code in (0, 1), err  # an untrained policy may miss its goals; it must run and be audited
+    assert (tmp_path / "sim" / "audit.json").is_file()

@@ -129,6 +129,7 @@ def test_cli_train_and_demos(demos, tmp_path, capsys):
     out = tmp_path / "run"
     rc = main(
         ["train", "--config", "tiny", "--out", str(out), "--demos", str(demos), "--updates", "30", "--no-progress"]
+        + ["--workers", "1"]
     )
     assert rc == 0
     assert "shipped temperature" in capsys.readouterr().out
@@ -144,6 +145,8 @@ def test_cli_bad_input_exits_2(demos, tmp_path, capsys):
     assert "no such checkpoint" in capsys.readouterr().err
     assert main(["train", "--config", "tiny", "--out", str(tmp_path), "--network", "zzz"]) == 2
     assert "unknown network" in capsys.readouterr().err
+    assert main(["train", "--config", "tiny", "--out", str(tmp_path / "w"), "--workers", "0"]) == 2
+    assert "--workers" in capsys.readouterr().err
     ck = tmp_path / "c" / CHECKPOINT
     ck.parent.mkdir()
     ck.write_bytes(b"junk")

@@ -23,8 +23,16 @@ def add_arguments(p) -> None:
         choices=("auto", "cpu", "cuda"),
         help="torch device of the updates: auto (cuda when a GPU is available, else cpu; default), cpu or cuda",
     )
-    p.add_argument("--network", default=None, help="override the config's network (tirl, tirl_pe, res2, dhc_cnn)")
+    p.add_argument(
+        "--network", default=None, help="override the config's network (tirl, tirl_p, tirl_pe, res2, dhc_cnn)"
+    )
     p.add_argument("--demos", default=None, help="expert demo folder (default OUT/demos; generated if missing)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="processes for expert demos and DAgger relabels (default: every core; results do not depend on it)",
+    )
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: the CPUs are shared)")
     p.add_argument("--seed", type=int, default=None, help="override the config's seed")
     p.add_argument("--updates", type=int, default=None, help="override the config's total updates")
@@ -56,6 +64,8 @@ def run(args) -> int:
         changes["updates"] = args.updates
     if changes:
         config = config.replace(**changes)
+    if args.workers is not None and args.workers < 1:
+        raise InputError("--workers must be at least 1")
     device = args.device
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
@@ -67,6 +77,7 @@ def run(args) -> int:
         resume=args.resume,
         progress=not args.no_progress,
         ray_address=args.ray,
+        workers=args.workers or os.cpu_count() or 1,
     )
     summary = trainer.run()
     final = summary.get("final_validation")

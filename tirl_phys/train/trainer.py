@@ -72,6 +72,7 @@ class Trainer:
         resume: bool = False,
         progress: bool = True,
         ray_address: str | None = None,
+        workers: int | None = None,
     ) -> None:
         import torch
 
@@ -90,6 +91,8 @@ class Trainer:
         self.progress = progress
         # a run-time option like the device, never in the config or checkpoints: the results do not depend on it
         self.ray_address = ray_address  # None: local processes; else demos and DAgger relabels on a Ray cluster
+        # processes for demos and DAgger relabels: a run-time choice like the device (results do not depend on it)
+        self.workers = int(workers) if workers else config.demo_workers
         ckpt_path = self.out / CHECKPOINT
         if not resume and ckpt_path.exists():
             raise InputError(f"{ckpt_path} exists: pass --resume to continue that run, or choose another --out")
@@ -134,7 +137,7 @@ class Trainer:
             ray_connect(ray_address)
         if not any(self.demos_dir.glob("stage*_shard*.npz")) or state is None:
             # resumable: finished shards are skipped, so this is cheap when the demos already exist
-            ds.generate_demos(config, self.demos_dir, progress=progress, ray_address=ray_address)
+            ds.generate_demos(config, self.demos_dir, workers=self.workers, progress=progress, ray_address=ray_address)
         self.demos = ds.load_demos(self.demos_dir, stages=len(config.stages))
         if not self.demos:
             raise InputError(f"{self.demos_dir}: no solved demonstrations (all instances timed out?)")
@@ -468,7 +471,7 @@ class Trainer:
     def dagger(self) -> int:
         """Roll out the learner (softmax sampling) on current-stage scenarios; relabel visited states with ODrM*.
 
-        The relabels run in ``demo_workers`` processes (the same pool size as the demos), or on the Ray
+        The relabels run in ``workers`` processes (the same pool size as the demos), or on the Ray
         cluster of ``ray_address``.
         """
         c = self.config
@@ -498,7 +501,7 @@ class Trainer:
                         c.demo_expert,
                     )
                 )
-        new = [d for d in ds.relabel_many(jobs, c.demo_workers, self.ray_address) if d is not None]
+        new = [d for d in ds.relabel_many(jobs, self.workers, self.ray_address) if d is not None]
         self._add_dagger(new)
         return len(new)
 
