@@ -24,3 +24,22 @@ def scenario_file(tmp_path):
     path = tmp_path / "cli.json"
     sc.save(path)
     return path
+
+
+def tiny_config(**changes):
+    """The committed ``tiny`` training config with short schedules (a few updates per test) and ``changes``."""
+    from tirl_phys.train import load_config
+
+    base = dict(updates=400, checkpoint_every=400, val_every=400, log_every=5, learning_starts=10)
+    return load_config("tiny").replace(**(base | changes))
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    """ODrM* demos of the ``tiny`` config (24 small instances; a few seconds), shared by a test module."""
+    from tirl_phys.train import dataset as ds
+    from tirl_phys.train import load_config
+
+    root = tmp_path_factory.mktemp("demos")
+    ds.generate_demos(load_config("tiny"), root, progress=False)
+    return root

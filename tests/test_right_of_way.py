@@ -8,6 +8,7 @@ import shutil
 import numpy as np
 import pytest
 import torch
+from conftest import tiny_config as _cfg
 
 from tirl_phys.errors import InputError
 from tirl_phys.experts.priority import solve_priority
@@ -158,18 +159,6 @@ def test_bad_demo_expert_is_refused():
 
 
 # ------------------------------------------------------------------ n-step returns and deployment collection
-@pytest.fixture(scope="module")
-def demos(tmp_path_factory):
-    root = tmp_path_factory.mktemp("demos")
-    ds.generate_demos(load_config("tiny"), root, progress=False)
-    return root
-
-
-def _cfg(**kw):
-    base = dict(updates=400, checkpoint_every=400, val_every=400, log_every=5, learning_starts=10)
-    return load_config("tiny").replace(**(base | kw))
-
-
 def test_n_step_returns_are_the_discounted_sums_cut_at_the_episode_end(demos, tmp_path):
     n, gamma = 3, 0.9
     tr = Trainer(_cfg(n_step=n, gamma=gamma, env_max_steps=12), tmp_path, demos, progress=False)

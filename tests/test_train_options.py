@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from conftest import tiny_config as _cfg
 
 from tirl_phys.errors import InputError
 from tirl_phys.policy import load, save_checkpoint
@@ -14,18 +15,6 @@ from tirl_phys.train import Trainer, load_config
 from tirl_phys.train import dataset as ds
 
 torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="module")
-def demos(tmp_path_factory):
-    root = tmp_path_factory.mktemp("demos")
-    ds.generate_demos(load_config("tiny"), root, progress=False)
-    return root
-
-
-def _cfg(**kw):
-    base = dict(updates=400, checkpoint_every=400, val_every=400, log_every=5, learning_starts=10)
-    return load_config("tiny").replace(**(base | kw))
 
 
 def test_cross_entropy_term_is_logged_and_added(demos, tmp_path):

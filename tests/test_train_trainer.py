@@ -15,18 +15,10 @@ from tirl_phys.generate import random_suite
 from tirl_phys.grid import BatchGridEnv
 from tirl_phys.policy import load
 from tirl_phys.train import Trainer, load_config
-from tirl_phys.train import dataset as ds
 from tirl_phys.train.trainer import CHECKPOINT, METRICS
 from tirl_phys.validate import is_valid
 
 torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="module")
-def demos(tmp_path_factory):
-    root = tmp_path_factory.mktemp("demos")
-    ds.generate_demos(load_config("tiny"), root, progress=False)
-    return root
 
 
 @pytest.fixture(scope="module")

@@ -19,6 +19,8 @@ HELP = (
 
 
 def add_arguments(p) -> None:
+    from ._options import add_ray_option
+
     p.add_argument(
         "--solver",
         required=True,
@@ -68,15 +70,7 @@ def add_arguments(p) -> None:
     p.add_argument("--time-limit", type=float, default=10.0, help="planners: seconds per case (default 10)")
     p.add_argument("--chunk", type=int, default=None, help="policies: cases per batch (default: a whole setting)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
-    p.add_argument(
-        "--ray",
-        nargs="?",
-        const="",
-        default=None,
-        metavar="ADDRESS",
-        help="spread the work over a Ray cluster (optional extra 'ray'); without ADDRESS ray.init() "
-        "finds or starts one",
-    )
+    add_ray_option(p, "the cases")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="output folder")
 

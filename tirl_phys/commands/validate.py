@@ -30,6 +30,8 @@ SOLVERS = (*PLANNERS, "orca")
 
 
 def add_arguments(p) -> None:
+    from ._options import add_ray_option
+
     p.add_argument("scenario", nargs="?", help="scenario file (.json, .scen, benchmark .npz#K); or --suite")
     p.add_argument("--suite", nargs="+", default=None, metavar="SUITE", help="dhc | movingai DIR | random:S:A:D:SEED")
     p.add_argument("--sizes", default=None, help="suite: map sides to keep, e.g. 40")
@@ -52,14 +54,7 @@ def add_arguments(p) -> None:
     p.add_argument("--time-limit", type=float, default=10.0, help="planner seconds per case (default 10)")
     p.add_argument("--thresholds", metavar="FILE", default=None, help="audit thresholds JSON (default: built in)")
     p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
-    p.add_argument(
-        "--ray",
-        nargs="?",
-        const="",
-        default=None,
-        metavar="ADDRESS",
-        help="spread runs over a Ray cluster (extra 'ray'); without ADDRESS ray.init() finds or starts one",
-    )
+    add_ray_option(p, "the runs")
     p.add_argument("--resume", action="store_true", help="continue an interrupted campaign in --out")
     p.add_argument("--no-video", action="store_true", help="keep the worst run without its video (no OpenGL)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
