@@ -29,10 +29,11 @@ torch.set_num_threads(1)
 # ------------------------------------------------------------------ the channel
 def test_outranking_marks_exactly_the_lower_indices_in_view():
     rng = np.random.default_rng(3)
-    pos = rng.integers(0, 25, (2, 12, 2))
-    out = outranking(pos)  # [2, 12, 9, 9]
-    for b in range(2):
-        for i in range(12):
+    cells = np.stack([rng.choice(25 * 25, 40, replace=False) for _ in range(3)])  # distinct cells, as in any state
+    pos = np.stack([cells // 25, cells % 25], axis=-1)  # [3, 40, 2]
+    out = outranking(pos)  # [3, 40, 9, 9]
+    for b in range(3):
+        for i in range(40):
             want = np.zeros((FOV, FOV), bool)
             for j in range(i):  # only lower indices outrank agent i
                 d = pos[b, j] - pos[b, i]

@@ -134,17 +134,27 @@ class BatchObserver:
 
 
 def outranking(positions: np.ndarray) -> np.ndarray:
-    """bool[B, N, 9, 9]: for agent i, the cells of its view that hold an agent j < i (positions int[B, N, 2])."""
+    """bool[B, N, 9, 9]: for agent i, the cells of its view that hold an agent j < i (positions int[B, N, 2]).
+
+    Like the agent channel of :class:`BatchObserver`: every agent writes its index into a padded grid per map
+    (empty cells hold N, which outranks nobody) and each agent gathers its 9x9 window of that grid, so the cost
+    is N x 81 per map, not N x N.  Agents stand on distinct cells (the step rules never put two on one).
+    """
     pos = np.asarray(positions, dtype=np.int64)
     B, N = pos.shape[:2]
-    out = np.zeros((B, N, FOV, FOV), dtype=bool)
     if N < 2:
-        return out
-    d = pos[:, None, :, :] - pos[:, :, None, :]  # [B, i, j, 2]: where j is seen from i
-    near = (np.abs(d) <= RADIUS).all(axis=-1) & np.tri(N, N, -1, dtype=bool)  # [B, i, j]: in view and j < i
-    b, i, j = np.nonzero(near)
-    out[b, i, d[b, i, j, 0] + RADIUS, d[b, i, j, 1] + RADIUS] = True
-    return out
+        return np.zeros((B, N, FOV, FOV), dtype=bool)
+    # the grid only needs to reach the farthest agent: rows/cols beyond it are empty anyway
+    Hp, Wp = int(pos[..., 0].max()) + 1 + 2 * RADIUS, int(pos[..., 1].max()) + 1 + 2 * RADIUS
+    grid = np.full(B * Hp * Wp, N, dtype=np.int32)
+    base = (np.arange(B, dtype=np.int64) * (Hp * Wp))[:, None]  # [B, 1]
+    corner = base + pos[..., 0] * Wp + pos[..., 1]  # [B, N]: window top-left in padded coordinates
+    grid[corner + RADIUS * Wp + RADIUS] = np.arange(N, dtype=np.int32)  # each agent's own cell
+    rows = np.lib.stride_tricks.as_strided(
+        grid, shape=(B * Hp * Wp - FOV + 1, FOV), strides=(grid.itemsize, grid.itemsize), writeable=False
+    )
+    window = rows[corner[..., None] + np.arange(FOV, dtype=np.int64) * Wp]  # int32[B, N, 9, 9]: indices in view
+    return window < np.arange(N, dtype=np.int32)[None, :, None, None]  # j < i (the centre holds i itself)
 
 
 def observe(obstacles: np.ndarray, positions: np.ndarray, goals: np.ndarray, border: str = "wall") -> np.ndarray:

@@ -1,5 +1,5 @@
 """Options shared by commands: video (``reproduce``, ``simulate``), the policy to run (``simulate``, ``audit``),
-``--ray`` (``train``, ``demos``; ``eval`` and ``validate`` have their own copies of the same option)."""
+``--ray`` (``eval``, ``validate``, ``train``, ``demos``)."""
 
 from __future__ import annotations
 
@@ -114,7 +114,7 @@ def fleet_options(args, num_robots: int):
 
 
 def add_ray_option(p, what: str) -> None:
-    """``--ray [ADDRESS]`` as ``eval`` and ``validate`` parse it: absent None, bare "" (``ray.init()`` finds or
+    """``--ray [ADDRESS]`` of every command that spreads work: absent None, bare "" (``ray.init()`` finds or
     starts a cluster), else the cluster's address ("auto", "HOST:PORT", "ray://HOST:PORT")."""
     p.add_argument(
         "--ray",

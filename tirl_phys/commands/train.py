@@ -37,7 +37,7 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=None, help="override the config's seed")
     p.add_argument("--updates", type=int, default=None, help="override the config's total updates")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (log files only)")
-    add_ray_option(p, "the expert demos and DAgger relabels (instead of the config's demo_workers processes)")
+    add_ray_option(p, "the expert demos and DAgger relabels (instead of --workers processes)")
 
 
 def run(args) -> int:

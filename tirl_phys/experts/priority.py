@@ -126,17 +126,12 @@ def solve_priority(
     res = Reservations(H * W, horizon)
     start_cells = (starts[:, 0] * W + starts[:, 1]).tolist()
     goal_cells = (goals[:, 0] * W + goals[:, 1]).tolist()
-    # agents not planned yet stand on their starts: their cells are reserved at t = 0 and 1 so that a
-    # higher agent never plans into a cell that is still occupied when it gets there (each agent frees
-    # its own two slots when its turn comes)
-    res.table[:1, start_cells] = np.arange(N, dtype=np.int32)
     paths: list[list[int]] = []
 
     def result(status: str, reason: str, plan=None) -> SolveResult:
         return SolveResult(plan, status, reason, tick() - t0, len(paths), NAME, cpu=CLOCKS["cpu"]() - c0)
 
     for i in range(N):
-        res.table[:1, start_cells[i]] = FREE
         try:
             path = space_time_astar(start_cells[i], goal_cells[i], dist[i], nbrs, res, deadline, tick)
         except SearchTimeout:

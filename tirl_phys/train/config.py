@@ -16,6 +16,9 @@ from pathlib import Path
 from ..errors import InputError
 
 CONFIG_DIR = Path(__file__).with_name("configs")
+#: the experts demos can come from: ODrM* (the paper's), or prioritised planning in index order (labels that give
+#: way by index, for tirl_p; ODrM* where the index order finds no plan)
+DEMO_EXPERTS = ("odrmstar", "priority")
 
 
 @dataclass(frozen=True)
@@ -192,8 +195,8 @@ class TrainConfig:
             raise InputError(f"target_tau must be in [0, 1], got {self.target_tau}")
         if self.dagger_fallback not in ("", "lacam", "portfolio", "pibt"):
             raise InputError(f"dagger_fallback must be '', lacam, portfolio or pibt, got {self.dagger_fallback!r}")
-        if self.demo_expert not in ("odrmstar", "priority"):
-            raise InputError(f"demo_expert must be odrmstar or priority, got {self.demo_expert!r}")
+        if self.demo_expert not in DEMO_EXPERTS:
+            raise InputError(f"demo_expert must be one of {', '.join(DEMO_EXPERTS)}, got {self.demo_expert!r}")
         if not (isinstance(self.n_step, int) and self.n_step >= 1):
             raise InputError(f"n_step must be an integer >= 1, got {self.n_step!r}")
         if self.collect_temperature < 0:

@@ -39,9 +39,6 @@ from ..validate import ERROR, INVALID, NO_SOLUTION, SOLVED, TIMEOUT, is_valid
 from .config import TrainConfig
 
 FIELD_BITS = CHANNELS * FOV * FOV  # 486 bits -> 61 bytes packed (567 -> 71 with tirl_p's right-of-way channel)
-#: the experts demos can come from: ODrM* (the paper's), or prioritised planning in index order (labels that give
-#: way by index, for tirl_p; ODrM* where the index order finds no plan)
-EXPERTS = ("odrmstar", "priority")
 
 
 def field_bits(channels: int = CHANNELS) -> int:
@@ -482,14 +479,13 @@ def demo_samples(
     obs = BatchObserver(border)
     obs.reset(sc.obstacles[None], sc.goals[None])  # static layers once; then one cheap gather per time step
     field = np.concatenate([obs(pos[t][None])[0] for t in range(T)]).reshape(T * N, FIELD_BITS)  # bool[T*N, 486]
-    if channels > CHANNELS:
-        field = np.concatenate([field, outranking(pos).reshape(T * N, FOV * FOV)], axis=1)  # bool[T*N, 567]
+    rank = outranking(pos).reshape(T * N, FOV * FOV) if channels > CHANNELS else None  # bool[T*N, 81]
     prev = np.concatenate([np.full((1, N), STAY), plan.actions[:-1]]).reshape(-1)  # [T*N]
     label = plan.actions.reshape(-1)
     idle = (label == STAY) & np.all(pos == sc.goals[None], axis=-1).reshape(-1)
     keep = ~idle | (rng.random(T * N) < keep_idle)
     return ExpertSamples(
-        np.packbits(field[keep], axis=1),
+        pack_fields(field[keep], None if rank is None else rank[keep]),
         prev[keep].astype(np.uint8),
         pos.reshape(-1, 2)[keep].astype(np.int16),
         label[keep].astype(np.uint8),

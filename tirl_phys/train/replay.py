@@ -70,7 +70,8 @@ class ReplayBuffer:
             n = self.capacity
         idx = (self.cursor + np.arange(n)) % self.capacity
         for k, arr in self.arrays.items():
-            arr[idx] = batch[k] if k in batch else np.nan  # no discount given: the one-step gamma applies
+            # only the discount may be left out (callers of one-step transitions): NaN, the trainer then uses gamma
+            arr[idx] = batch.get(k, np.nan) if k == "discount" else batch[k]
         self.cursor = int((self.cursor + n) % self.capacity)
         self.size = int(min(self.capacity, self.size + n))
         self.added += n

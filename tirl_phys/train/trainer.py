@@ -89,9 +89,9 @@ class Trainer:
             raise InputError(f"--device must be cpu, cuda or auto, got {device!r}")
         self.device = torch.device(device)
         self.progress = progress
-        # a run-time option like the device, never in the config or checkpoints: the results do not depend on it
-        self.ray_address = ray_address  # None: local processes; else demos and DAgger relabels on a Ray cluster
-        # processes for demos and DAgger relabels: a run-time choice like the device (results do not depend on it)
+        # where demos and DAgger relabels run: run-time choices like the device, never in the config or
+        # checkpoints, since the results do not depend on them (None: local processes; else a Ray cluster)
+        self.ray_address = ray_address
         self.workers = int(workers) if workers else config.demo_workers
         ckpt_path = self.out / CHECKPOINT
         if not resume and ckpt_path.exists():
@@ -281,11 +281,10 @@ class Trainer:
             return
         T, M = len(steps), self.env.batch_size * self.env.num_agents
         row = np.full((T, M), -1, dtype=np.int64)  # row of (t, robot) in steps[t], -1 if not running
-        for t, st in enumerate(steps):
-            row[t, st["slot"]] = np.arange(len(st["slot"]))
         reward = np.zeros((T, M), np.float32)
         last = np.zeros((T, M), bool)
         for t, st in enumerate(steps):
+            row[t, st["slot"]] = np.arange(len(st["slot"]))
             reward[t, st["slot"]] = st["reward"]
             last[t, st["slot"]] = st["last"]
         for t, st in enumerate(steps):
