@@ -148,7 +148,7 @@ class PibtShield:
         int[A, N, 2]; obstacles bool[A, H, W] (or [H, W] for all).  Updates the priorities in ``state``.
         """
         from .experts.pibt import pibt_step
-        from .policy.selection import select_actions
+        from .policy.action_selection import select_actions
 
         positions = np.asarray(positions, dtype=np.int64)
         goals = np.asarray(goals, dtype=np.int64)

@@ -5,8 +5,8 @@
     actions = policy.act(obs.flat(), rng)          # int[B], the rules' numbering
 
 Modules: :mod:`.networks` (registry: "tirl", "tirl_pe", "res2", "dhc_cnn"),
-:mod:`.losses` (Double DQN + supervised contrastive imitation), :mod:`.checkpoint`
-(self-describing files + model cards), :mod:`.selection` (greedy / softmax),
+:mod:`.losses` (Double DQN + supervised contrastive imitation), :mod:`.policy_file`
+(self-describing files + model cards), :mod:`.action_selection` (greedy / softmax),
 :mod:`.inference` (:class:`Policy`, :func:`load`), :mod:`.onnx_export` (export + :class:`OnnxPolicy`),
 :mod:`.base` (:class:`PolicyLike`).
 
@@ -21,8 +21,8 @@ from typing import Any
 from .base import PolicyLike
 
 _LAZY = {
-    "ActionSelection": ".selection",
-    "select_actions": ".selection",
+    "ActionSelection": ".action_selection",
+    "select_actions": ".action_selection",
     "NETWORKS": ".networks",
     "TirlConfig": ".networks",
     "Res2Config": ".networks",
@@ -30,12 +30,12 @@ _LAZY = {
     "QNetwork": ".networks",
     "build_network": ".networks",
     "network_names": ".networks",
-    "ObservationSpec": ".checkpoint",
-    "Checkpoint": ".checkpoint",
-    "save_checkpoint": ".checkpoint",
-    "read_checkpoint": ".checkpoint",
-    "write_model_card": ".checkpoint",
-    "model_card_path": ".checkpoint",
+    "ObservationSpec": ".policy_file",
+    "Checkpoint": ".policy_file",
+    "save_checkpoint": ".policy_file",
+    "read_checkpoint": ".policy_file",
+    "write_model_card": ".policy_file",
+    "model_card_path": ".policy_file",
     "Policy": ".inference",
     "load": ".inference",
     "ddqn_loss": ".losses",

@@ -25,9 +25,9 @@ import torch
 
 from ..observation import CHANNELS, FOV, Observation
 from ..rules import NUM_ACTIONS
-from .checkpoint import ObservationSpec, read_checkpoint
+from .action_selection import ActionSelection, select_actions
 from .networks import QNetwork
-from .selection import ActionSelection, select_actions
+from .policy_file import ObservationSpec, read_checkpoint
 
 # Large batches run in chunks of this many robots: the activations of a chunk (~10 tokens x 256
 # floats each) stay in cache and the allocator reuses their memory, where one 4096-robot pass

@@ -28,8 +28,8 @@ from ..atomic import atomic_path
 from ..errors import InputError
 from ..observation import CHANNELS, FOV, Observation
 from ..rules import NUM_ACTIONS
-from .checkpoint import ObservationSpec
-from .selection import ActionSelection, select_actions
+from .action_selection import ActionSelection, select_actions
+from .policy_file import ObservationSpec
 
 INPUT_NAMES = ("field", "prev_action", "position")
 OUTPUT_NAME = "q_values"

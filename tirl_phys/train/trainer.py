@@ -37,16 +37,16 @@ from ..atomic import atomic_path
 from ..errors import InputError
 from ..generate import random_suite
 from ..grid import BatchGridEnv
-from ..policy.selection import ActionSelection, select_actions
+from ..policy.action_selection import ActionSelection, select_actions
 from ..rollout import RepeatDetector, decide
 from ..rules import NUM_ACTIONS
 from ..scenario import Scenario
 from . import dataset as ds
-from .checkpoint import load_state, save_state
 from .config import TrainConfig
 from .curriculum import Curriculum, stage_batch
+from .model_selection import Outcome, choose
 from .replay import ReplayBuffer
-from .selection import Outcome, choose
+from .training_state import load_state, save_state
 
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.jsonl"
@@ -169,7 +169,7 @@ class Trainer:
 
     def _init_from(self, path: str) -> None:
         """Warm start: the weights of a policy checkpoint of the same network (online and target)."""
-        from ..policy.checkpoint import read_checkpoint
+        from ..policy.policy_file import read_checkpoint
 
         ck = read_checkpoint(path)
         src = ck.network()
@@ -459,7 +459,7 @@ class Trainer:
                 rate, steps = row[f"T={T:g}"]
                 outcomes[T][n] = Outcome(round(rate * len(scs)), len(scs), steps, limit)
             res["agents"][str(n)] = {k: {"success": v[0], "steps": v[1]} for k, v in row.items()}
-        # explicit order (train/selection.py): solved cases, then solved at the largest team, then fewer steps,
+        # explicit order (train/model_selection.py): solved cases, then solved at the largest team, then fewer steps,
         # then the colder temperature; no tie is broken by float rounding
         best = choose([(T, outcomes[T]) for T in sorted(c.temperatures)])
         res["mean_success"] = {"greedy": float(np.mean(greedy))} | {f"T={T:g}": float(np.mean(means[T])) for T in means}
