@@ -1,9 +1,11 @@
 """Grid backend throughput: agent-steps per second, observations included, one core.
 
-    python scripts/bench_grid.py [--json] [--steps 200]
+    python scripts/bench_grid.py [--json] [--steps 200] [--sizes 40,80] [--agents 4,16,64] [--batches 1,64]
 
 Each row steps B DHC benchmark cases of one setting together with random joint
 actions (drawn up front) and builds every agent's observation after every step.
+"agent-steps/s" is per second of this process's CPU time (the one-core figure, robust on a
+shared machine); "wall" is the same per wall-clock second.
 """
 
 from __future__ import annotations
@@ -28,35 +30,47 @@ def bench(size: int, agents: int, batch: int, steps: int, seed: int = 0) -> dict
     reset_s = time.perf_counter() - t0
     actions = np.random.default_rng(seed).integers(0, 5, (steps, batch, agents))
     env.step(actions[0])  # warm-up
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for k in range(steps):
         env.step(actions[k])
-    dt = time.perf_counter() - t0
+    cpu = max(time.process_time() - c0, 1e-9)
+    wall = max(time.perf_counter() - t0, 1e-9)
     return {
         "map_size": size,
         "agents": agents,
         "batch": batch,
         "steps": steps,
-        "agent_steps_per_s": batch * agents * steps / dt,
-        "env_steps_per_s": batch * steps / dt,
+        "agent_steps_per_s": batch * agents * steps / cpu,
+        "env_steps_per_s": batch * steps / cpu,
+        "wall_agent_steps_per_s": batch * agents * steps / wall,
         "reset_s": reset_s,
     }
+
+
+def ints(text: str) -> list[int]:
+    return [int(v) for v in text.split(",") if v]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
     ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--sizes", type=ints, default=[40, 80], help="comma-separated DHC map sizes (40, 80)")
+    ap.add_argument("--agents", type=ints, default=[4, 16, 64], help="comma-separated robot counts")
+    ap.add_argument("--batches", type=ints, default=[1, 64], help="comma-separated batch sizes")
     args = ap.parse_args()
-    rows = [bench(size, agents, batch, args.steps) for size in (40, 80) for agents in (4, 16, 64) for batch in (1, 64)]
+    rows = [bench(s, a, b, args.steps) for s in args.sizes for a in args.agents for b in args.batches]
     if args.json:
         print(json.dumps(rows, indent=1))
         return
-    print(f"{'map':>6} {'agents':>6} {'batch':>5} {'agent-steps/s':>14} {'env-steps/s':>12} {'reset s':>8}")
+    print("# per CPU second of this process (one core); wall-clock rate alongside")
+    print(
+        f"{'map':>6} {'agents':>6} {'batch':>5} {'agent-steps/s':>14} {'env-steps/s':>12} {'(wall)':>12} {'reset s':>8}"
+    )
     for r in rows:
         print(
             f"{r['map_size']:>4}^2 {r['agents']:>6} {r['batch']:>5} {r['agent_steps_per_s']:>14,.0f} "
-            f"{r['env_steps_per_s']:>12,.0f} {r['reset_s']:>8.3f}"
+            f"{r['env_steps_per_s']:>12,.0f} {r['wall_agent_steps_per_s']:>12,.0f} {r['reset_s']:>8.3f}"
         )
 
 

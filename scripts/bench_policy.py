@@ -68,14 +68,15 @@ def multiply_adds(net) -> float:
     """Multiply-adds of one robot's forward pass (torch's FLOP counter / 2): a contention-free cost figure."""
     from torch.utils.flop_counter import FlopCounterMode
 
-    x = (torch.zeros(1, 6, 9, 9), torch.zeros(1, 5), torch.zeros(1, 2))
+    x = (torch.zeros(1, net.in_channels, 9, 9), torch.zeros(1, 5), torch.zeros(1, 2))  # 6 or 7 channels (tirl_p)
     with FlopCounterMode(display=False) as counter, torch.no_grad():
         net(*x)
     return counter.get_total_flops() / 2
 
 
 def subset(obs: Observation, b: int) -> Observation:
-    return Observation(obs.field[:b].copy(), obs.prev_action[:b].copy(), obs.position[:b].copy())
+    rank = None if obs.rank is None else obs.rank[:b].copy()  # the right-of-way channel tirl_p reads
+    return Observation(obs.field[:b].copy(), obs.prev_action[:b].copy(), obs.position[:b].copy(), rank)
 
 
 def bench_policy(label: str, policy, backend: str, batches: list[int], seconds: float, obs: Observation) -> list[dict]:

@@ -3,7 +3,7 @@
 
     python scripts/bench_train.py [--networks tirl tirl_pe res2] [--updates 20] [--json]
 
-Prints one table (and --json a machine-readable copy).  One torch thread, like the shipped
+Prints one table (with --json, a machine-readable copy instead).  One torch thread, like the shipped
 trainings.  The update figures include experience collection (one env step of 4 scenarios)
 and both losses at the session config's batch sizes (512 expert + 256 replay samples).
 """
@@ -111,14 +111,15 @@ def main(argv=None) -> int:
                 }
             )
     machine = f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, 1 thread"
+    if args.json:  # JSON alone on stdout, so a caller can parse it
+        print(json.dumps({"machine": machine, "rows": rows}, indent=1))
+        return 0
     w = max(len(r["what"]) for r in rows)
     print(f"# bench_train ({machine})")
     print(f"| {'measure':{w}s} | rate | observation rebuild |")
     print(f"|{'-' * (w + 2)}|------|------|")
     for r in rows:
         print(f"| {r['what']:{w}s} | {r['rate']} | {r['rebuild']} |")
-    if args.json:
-        print(json.dumps({"machine": machine, "rows": rows}, indent=1))
     return 0
 
 
