@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import argparse
 
+from ..baselines import BASELINES
 from ..errors import InputError
+from ..experts.solver import planner_syntax
 
 NAME = "eval"
 HELP = (
-    "benchmark a solver (policy:PATH, odrmstar[:eps], cbs, pibt, lacam[:refine], portfolio[:eps], greedy, random) "
-    "on a suite: success rate, average steps"
+    "benchmark a solver (policy:PATH, odrmstar[:eps], cbs, pibt, lacam[:refine], portfolio[:eps], priority, greedy, "
+    "random) on a suite: success rate, average steps"
 )
 
 
@@ -24,7 +26,7 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--solver",
         required=True,
-        help="policy:PATH | odrmstar[:EPS] | cbs | pibt | lacam[:REFINE] | portfolio[:EPS] | greedy | random",
+        help=" | ".join(["policy:PATH", *planner_syntax(), *BASELINES]),
     )
     p.add_argument(
         "--suite",

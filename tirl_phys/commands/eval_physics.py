@@ -8,12 +8,16 @@ DIR/report.json, DIR/report.md, DIR/success.png, DIR/steps.png.
 
 from __future__ import annotations
 
+from ..experts.solver import EXECUTOR_ALIASES
+
 NAME = "eval-physics"
 HELP = "evaluate ORCA (--solver orca) on MuJoCo AGVs over a suite slice: success, steps, deadlocks, contacts"
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--solver", required=True, help="orca (the continuous solvers that run on the AGVs)")
+    p.add_argument(
+        "--solver", required=True, help=f"{' | '.join(EXECUTOR_ALIASES)} (the continuous solvers that run on the AGVs)"
+    )
     p.add_argument(
         "--suite",
         nargs="+",

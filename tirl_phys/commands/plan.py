@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..experts.solver import SOLVERS
+from ..experts.solver import solver_choices
 from ..scenario import Scenario
 
 NAME = "plan"
@@ -14,7 +14,7 @@ HELP = (
 
 def add_arguments(p) -> None:
     p.add_argument("scenario", help="scenario file (.json, .scen, benchmark .npz#K)")
-    p.add_argument("--solver", choices=SOLVERS, default="odrmstar")
+    p.add_argument("--solver", choices=solver_choices(), default="odrmstar")
     p.add_argument("--epsilon", type=float, default=10.0, help="ODrM* heuristic inflation, >= 1 (default 10)")
     p.add_argument("--time-limit", type=float, default=10.0, help="wall-clock seconds before giving up (default 10)")
     p.add_argument(

@@ -35,12 +35,13 @@ from pathlib import Path
 from ..atomic import write_text_atomic
 from ..cluster import local_map
 from ..errors import InputError
+from ..experts.solver import EXECUTOR_ALIASES
 from .journal import Journal
 from .records import DEADLOCK, LIMIT, SOLVED, CaseRecord
 from .report import MARKDOWN, REPORT, build_report, fmt, markdown
 from .suites import Suite
 
-CONTINUOUS_SOLVERS = ("orca",)
+CONTINUOUS_SOLVERS = EXECUTOR_ALIASES  # from the solver registry
 CELL_SIZE = 0.5  # m: the AGV's cells (assets/agv/README.md); benchmark files carry 1 m
 
 

@@ -27,9 +27,8 @@ from pathlib import Path
 
 from ..baselines import BASELINES, GreedyPolicy, RandomPolicy
 from ..errors import InputError
+from ..experts.solver import EXECUTOR_ALIASES, PlannerSpec, parse_planner, planner_syntax
 
-PLANNERS = ("odrmstar", "cbs", "pibt", "lacam", "portfolio", "priority")
-DEFAULT_EPSILON = 10.0
 RUNS = ("main", "greedy")
 
 
@@ -48,11 +47,7 @@ class SolverSpec:
     def label(self) -> str:
         """The solver as reports name it."""
         if self.kind == "planner":
-            if self.name in ("odrmstar", "portfolio"):
-                return f"{self.name}:{self.epsilon:g}"
-            if self.name == "lacam" and self.refine:
-                return f"lacam:{self.refine:g}"
-            return self.name
+            return PlannerSpec(self.name, self.epsilon, self.refine).label
         if self.kind == "policy":
             extra = []
             if self.selection:
@@ -106,32 +101,16 @@ def parse_solver(
         return SolverSpec(
             "policy", path, selection=selection, temperature=temperature, shield=shield, shield_order=shield_order
         )
-    head, _, arg = text.partition(":")
-    if head in PLANNERS:
-        if head in ("cbs", "pibt", "priority"):
-            if arg:
-                raise InputError(f"{head} takes no parameter, got {text!r}")
-            return SolverSpec("planner", head)
-        if head == "lacam":
-            try:
-                refine = float(arg) if arg else 0.0
-            except ValueError:
-                raise InputError(f"lacam:REFINE needs a number of seconds, got {arg!r}") from None
-            if not (refine >= 0.0 and refine != float("inf")):
-                raise InputError(f"lacam's refinement time must be >= 0 seconds, got {refine}")
-            return SolverSpec("planner", "lacam", refine=refine or None)
-        try:
-            eps = float(arg) if arg else DEFAULT_EPSILON
-        except ValueError:
-            raise InputError(f"{head}:EPS needs a number, got {arg!r}") from None
-        if not eps >= 1.0:
-            raise InputError(f"ODrM*'s inflation must be >= 1, got {eps}")
-        return SolverSpec("planner", head, epsilon=eps)
+    planner = parse_planner(text)
+    if planner is not None:
+        return SolverSpec("planner", planner.name, epsilon=planner.epsilon, refine=planner.refine)
     if text in BASELINES:
         return SolverSpec("baseline", text)
-    if head == "orca":  # continuous: it has no grid steps to evaluate here
-        raise InputError("orca runs on the physical AGVs, not on the grid: use tirl-phys eval-physics --solver orca")
-    known = ", ".join(["policy:PATH", "odrmstar[:EPS]", "cbs", "pibt", "lacam[:REFINE]", "portfolio[:EPS]", *BASELINES])
+    if text.partition(":")[0] in EXECUTOR_ALIASES:  # continuous: it has no grid steps to evaluate here
+        raise InputError(
+            f"{text} runs on the physical AGVs, not on the grid: use tirl-phys eval-physics --solver {text}"
+        )
+    known = ", ".join(["policy:PATH", *planner_syntax(), *BASELINES])
     raise InputError(f"unknown solver {text!r} (expected one of: {known})")
 
 
