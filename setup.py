@@ -22,6 +22,7 @@ package_data = {
     "tirl_phys.benchmarks.data": ["*.npz", "*.json", "*.md"],
     "tirl_phys.evaluate": ["*.json"],
     "tirl_phys.train.configs": ["*.json"],
+    "tirl_phys.vda5050": ["schemas/*/*.schema", "schemas/LICENSE.txt"],  # VDA 5050 JSON schemas + their licence
 }
 for folder in DATA_FOLDERS:
     for d in sorted(p for p in [ROOT / folder, *(ROOT / folder).rglob("*")] if p.is_dir()):

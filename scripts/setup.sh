@@ -4,7 +4,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-GL_PACKAGES="libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6"
+# mosquitto: the MQTT broker of the VDA 5050 twin (started by the commands/tests as a child process, never as a service)
+GL_PACKAGES="libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 mosquitto"
 missing=""
 for p in $GL_PACKAGES; do
   dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"
@@ -15,7 +16,7 @@ if [ -n "$missing" ]; then
     DEBIAN_FRONTEND=noninteractive apt-get update -qq
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null
   else
-    echo "setup: please install the Debian packages:$missing (headless OpenGL for video rendering)" >&2
+    echo "setup: please install the Debian packages:$missing (headless OpenGL for video rendering; mosquitto for the VDA 5050 twin)" >&2
   fi
 fi
 

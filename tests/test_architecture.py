@@ -21,7 +21,7 @@ LAYERS = [
     {"core"},  # contracts, rules, observations, the plan judge, the decision step, frames
     {"benchmarks", "grid", "experts", "policy", "viz"},  # DHC data, the grid backend, planners, networks, recordings
     {"physics", "train", "shield"},  # MuJoCo AGVs (uses viz), training, the PIBT shield (experts + policy)
-    {"evaluate"},  # benchmarks of any solver, on the grid or in physics
+    {"evaluate", "vda5050"},  # benchmarks of any solver, on the grid or in physics; the VDA 5050 twin
     {"commands"},
     {"cli"},
 ]

@@ -1,0 +1,167 @@
+"""MQTT clients (paho-mqtt 2): bounded connects, JSON publish / receive, and the traffic log.
+
+Why paho-mqtt: the Eclipse reference client for Python, MQTT 3.1.1 / 5 with last wills and retained messages
+(what the ``connection`` topic needs), thread-safe publishing from the simulation thread while its own
+network thread receives.  Every connect is bounded in attempts and time and stops by itself.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+
+import paho.mqtt.client as mqtt
+
+from ..errors import InputError
+from .broker import BrokerAddress
+from .messages import split_topic
+from .schema import MessageError, parse
+
+CONNECT_TIMEOUT = 10.0  # s: a broker that does not answer within this is an error, not a hang
+
+
+def encode(message: dict) -> bytes:
+    return json.dumps(message, separators=(",", ":")).encode("utf-8")
+
+
+class Endpoint:
+    """One MQTT client: a vehicle (with its last will) or the master.  ``on_message(topic, payload, t_recv)``
+    runs on the client's network thread."""
+
+    def __init__(self, address: BrokerAddress, client_id: str, on_message=None, will: tuple[str, bytes] | None = None,
+                 keepalive: int = 30):  # fmt: skip
+        self.address = address
+        self.client_id = client_id
+        self._handler = on_message
+        self._topics: list[str] = []
+        self._connected = threading.Event()
+        self.client = mqtt.Client(
+            mqtt.CallbackAPIVersion.VERSION2, client_id=client_id, protocol=mqtt.MQTTv311, clean_session=True
+        )
+        self.client.max_queued_messages_set(0)
+        if will is not None:
+            # the broker publishes this when the connection ends unexpectedly (section 6.14): QoS 1, retained
+            self.client.will_set(will[0], will[1], qos=1, retain=True)
+        self.client.on_connect = self._on_connect
+        self.client.on_message = self._on_message
+        self.keepalive = keepalive
+
+    def _on_connect(self, client, userdata, flags, reason_code, properties) -> None:
+        if not reason_code.is_failure:
+            for t in self._topics:
+                client.subscribe(t, qos=0)
+            self._connected.set()
+
+    def _on_message(self, client, userdata, msg) -> None:
+        if self._handler is not None:
+            self._handler(msg.topic, msg.payload, time.time())
+
+    def connect(self, timeout: float = CONNECT_TIMEOUT) -> Endpoint:
+        deadline = time.monotonic() + timeout
+        for _attempt in range(int(timeout / 0.2) + 2):  # bounded in count and time: a refused connect is retried
+            try:
+                self.client.connect(self.address.host, self.address.port, keepalive=self.keepalive)
+                break
+            except OSError as exc:
+                if time.monotonic() + 0.2 >= deadline:
+                    raise InputError(f"--broker {self.address}: cannot connect ({exc})") from None
+                time.sleep(0.2)
+        self.client.loop_start()
+        if not self._connected.wait(max(0.1, deadline - time.monotonic())):
+            self.client.loop_stop()
+            raise InputError(f"--broker {self.address}: no CONNACK within {timeout:g} s")
+        return self
+
+    def subscribe(self, topic: str) -> None:
+        self._topics.append(topic)
+        if self._connected.is_set():
+            self.client.subscribe(topic, qos=0)
+
+    def publish(self, topic: str, payload: bytes, qos: int = 0, retain: bool = False):
+        return self.client.publish(topic, payload, qos=qos, retain=retain)
+
+    def close(self) -> None:
+        """Graceful: DISCONNECT (no last will) and stop the network thread."""
+        self.client.disconnect()
+        self.client.loop_stop()
+
+    def drop(self) -> None:
+        """Ungraceful: the socket closes without DISCONNECT, so the broker sends the last will (a crash)."""
+        sock = self.client.socket()
+        self.client.loop_stop()
+        if sock is not None:
+            sock.close()
+
+
+class TrafficLog:
+    """Every message a side sent or received, one JSON line each: {t, dir, topic, payload, valid}."""
+
+    def __init__(self, path: str | Path | None):
+        self.path = Path(path) if path is not None else None
+        self._lock = threading.Lock()
+        self._f = None
+        self.count = 0
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._f = open(self.path, "w", encoding="utf-8")  # noqa: SIM115 (closed in close)
+
+    def add(self, direction: str, topic: str, payload: bytes, t: float, valid: bool = True) -> None:
+        with self._lock:
+            self.count += 1
+            if self._f is not None:
+                rec = {"t": round(t, 6), "dir": direction, "topic": topic, "valid": valid,
+                       "payload": payload.decode("utf-8", errors="replace")}  # fmt: skip
+                self._f.write(json.dumps(rec, separators=(",", ":")) + "\n")
+
+    def close(self) -> None:
+        with self._lock:
+            if self._f is not None:
+                self._f.close()
+                self._f = None
+
+
+def validate_traffic(path: str | Path, version: str) -> tuple[int, list[str]]:
+    """(messages, one line per message that fails its schema) of a traffic log; the topic names the schema."""
+    n, bad = 0, []
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
+        rec = json.loads(line)
+        n += 1
+        _, serial, name = split_topic(rec["topic"])
+        try:
+            parse(rec["payload"], name, version, serial)
+        except MessageError as exc:
+            bad.append(f"{rec['dir']} {rec['topic']}: {exc}")
+    return n, bad
+
+
+class Sniffer:
+    """A passive client recording every message under ``uagv/#`` with its receive time (tests, the benchmark)."""
+
+    def __init__(self, address: BrokerAddress, pattern: str = "uagv/#", client_id: str = "tirl_sniffer"):
+        self.records: list[tuple[float, str, bytes]] = []
+        self._lock = threading.Lock()
+        self.endpoint = Endpoint(address, client_id, on_message=self._add)
+        self.endpoint.subscribe(pattern)
+
+    def _add(self, topic: str, payload: bytes, t: float) -> None:
+        with self._lock:
+            self.records.append((t, topic, payload))
+
+    def start(self) -> Sniffer:
+        self.endpoint.connect()
+        return self
+
+    def stop(self) -> None:
+        self.endpoint.close()
+
+    def messages(self, name: str | None = None, serial: str | None = None) -> list[tuple[float, str, dict]]:
+        with self._lock:
+            recs = list(self.records)
+        out = []
+        for t, tp, p in recs:
+            _, s, n = split_topic(tp)
+            if (name is None or n == name) and (serial is None or s == serial):
+                out.append((t, tp, json.loads(p)))
+        return out
