@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from ..baselines import BASELINES
 from ..errors import InputError
 from ..physics.video_limits import check_video_size
 
@@ -31,7 +32,7 @@ def video_options(args) -> tuple[tuple[int, int], float | None]:
     return (w, h), args.video_speed
 
 
-BASELINE_SOLVERS = ("greedy", "random")
+BASELINE_SOLVERS = tuple(BASELINES)  # the hand-written policies a --solver names
 
 
 def add_shield_options(p) -> None:
@@ -75,8 +76,6 @@ def load_policy(args):
 
         return shielded(load(args.policy), shield, order)
     if getattr(args, "solver", None) in BASELINE_SOLVERS:
-        from ..baselines import BASELINES
-
         return BASELINES[args.solver]()
     return None
 

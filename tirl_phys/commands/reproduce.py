@@ -16,6 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import InputError
+from ..experts.solver import solver_choices
 from ..resources import REAL3_SCENARIO, SHIPPED_POLICY
 from ._options import add_fleet_options, add_shield_options, add_video_options, fleet_options, shield_of, video_options
 
@@ -36,8 +37,9 @@ def add_arguments(p) -> None:
     src.add_argument("--policy", metavar="CKPT", help="policy checkpoint (default: the shipped policies/tirl.pt)")
     src.add_argument(
         "--solver",
-        choices=("odrmstar",),
-        help="execute the ODrM* expert's plan instead of the policy (checks the physics layer without a policy)",
+        choices=solver_choices(),
+        help="execute a planner's plan instead of the policy, e.g. odrmstar, the expert (checks the physics layer "
+        "without a policy)",
     )
     p.add_argument(
         "--scenario", metavar="FILE", help="scenario file (default: the shipped trajectories/real3/scenario.json)"

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import sys
 
+from ..experts.solver import EXECUTOR_ALIASES, PLANNERS, solver_choices
 from ._options import (
-    BASELINE_SOLVERS,
     add_fleet_options,
     add_shield_options,
     add_video_options,
@@ -23,12 +23,13 @@ from ._options import (
 
 NAME = "simulate"
 HELP = (
-    "execute a policy (--policy CKPT, --solver greedy|random), a plan (--solver odrmstar|cbs, --plan FILE) "
-    "or ORCA (--solver orca) on MuJoCo AGVs and audit the run"
+    "execute a policy (--policy CKPT, --solver greedy|random), a planner's plan (--solver odrmstar|cbs|pibt|lacam|"
+    "portfolio|priority, --plan FILE) or ORCA (--solver orca) on MuJoCo AGVs and audit the run"
 )
 
-PLANNER_SOLVERS = ("odrmstar", "cbs")
-CONTINUOUS_SOLVERS = ("orca",)  # no grid plan: the robots avoid each other in continuous space
+# every planner of the registry, the baselines, and orca (no grid plan: the robots avoid each other in continuous
+# space, so it names an executor)
+SOLVERS = solver_choices(baselines=True, executors=True)
 
 
 def add_arguments(p) -> None:
@@ -37,8 +38,8 @@ def add_arguments(p) -> None:
     src.add_argument("--policy", metavar="CKPT", help="policy checkpoint (tirl_phys.policy.load)")
     src.add_argument(
         "--solver",
-        choices=PLANNER_SOLVERS + BASELINE_SOLVERS + CONTINUOUS_SOLVERS,
-        help="planner whose plan is executed (odrmstar, cbs), a hand-written baseline policy (greedy, random) "
+        choices=SOLVERS,
+        help=f"planner whose plan is executed ({', '.join(PLANNERS)}), a hand-written baseline policy (greedy, random) "
         "or ORCA on the AGVs (orca: BFS paths as waypoints, RVO2 velocities, no grid steps)",
     )
     src.add_argument("--plan", metavar="FILE", help="a saved plan (plan.json) to execute")
@@ -92,7 +93,7 @@ def run(args) -> int:
     if "sim_dt" in overrides and "control_dt" not in overrides:
         overrides["control_dt"] = 2 * overrides["sim_dt"]
     config = ExecutorConfig(**overrides)
-    if args.solver in CONTINUOUS_SOLVERS:
+    if args.solver in EXECUTOR_ALIASES:
         return run_orca(args, sc, config, size, speed)
     if args.deadlock_time is not None:
         raise InputError("--deadlock-time applies to --solver orca only")

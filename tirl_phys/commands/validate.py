@@ -18,15 +18,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..experts.solver import SOLVERS as PLANNERS
+from ..experts.solver import solver_choices
 
 NAME = "validate"
 HELP = "Monte-Carlo validation on an uncertain fleet: N runs over fleet seeds per executor; report, plots, worst run"
 
-#: --solver choices: the planners whose plans are executed (the one place that maps a --solver to what runs:
-#: this tuple and :func:`_plan`), and orca, which runs on the robots themselves (no plan, no --executor: ORCA is
-#: its own executor)
-SOLVERS = (*PLANNERS, "orca")
+#: --solver choices (from the solver registry): the planners whose plans are executed, and orca, which runs on
+#: the robots themselves (no plan, no --executor: ORCA is its own executor)
+SOLVERS = solver_choices(executors=True)
 
 
 def add_arguments(p) -> None:
