@@ -30,7 +30,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from ..experts import solve_detailed
-    from ..validate import validate
+    from ..judge import validate
 
     sc = Scenario.load(args.scenario, agents=args.agents)
     res = solve_detailed(

@@ -9,7 +9,7 @@ step limit, with its bounces extrapolated over the cycle to the limit, so the re
 what running to the limit would give.
 
 Planners: :func:`tirl_phys.experts.solve` under the time limit; the plan is judged by
-:func:`tirl_phys.validate.first_violation` (the shared step rules replay it) and counts as
+:func:`tirl_phys.judge.first_violation` (the shared step rules replay it) and counts as
 solved only if it is valid (rule-valid, every agent on its goal at the end) and fits the step limit.
 """
 
@@ -21,10 +21,10 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..grid.env import BatchGridEnv
+from ..judge import ERROR, SOLVED, TIMEOUT, first_violation
 from ..plan import Plan
 from ..rollout import RepeatDetector, new_decision_state
 from ..scenario import Scenario
-from ..validate import ERROR, SOLVED, TIMEOUT, first_violation
 from . import records as R
 from .records import CaseRecord
 from .streams import BatchActor, case_rng

@@ -5,9 +5,9 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from ..validate import INVALID, NO_SOLUTION, SOLVED, TIMEOUT
+from ..judge import INVALID, NO_SOLUTION, SOLVED, TIMEOUT
 
-# how an episode ended: the planner statuses of tirl_phys.validate (solved: all agents on their goals at
+# how an episode ended: the planner statuses of tirl_phys.judge (solved: all agents on their goals at
 # the same time within the step limit; timeout: no plan within the time limit, or killed past it;
 # no_solution: the planner reported that none exists or failed for another reason; invalid: the judge
 # refused the plan) and the episode ends of a policy or a too-long plan

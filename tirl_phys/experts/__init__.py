@@ -9,11 +9,12 @@ plan = solve(scenario, solver="portfolio")  # ODrM*, then LaCAM when ODrM* runs 
 pibt_step(obstacles, positions, preferences, priorities) -> actions: one collision-free joint
 step from given action preferences (e.g. a policy's), the core of a PIBT shield.
 
-The plan judge lives in :mod:`tirl_phys.validate`; ``KINDS``, ``Violation``, ``is_valid`` and ``validate`` are
-re-exported here for code written against 0.1 (``from tirl_phys.experts import validate``).
+The plan judge lives in :mod:`tirl_phys.judge` (also importable as ``tirl_phys.validate``); ``KINDS``,
+``Violation``, ``is_valid`` and ``validate`` are re-exported here for code written against 0.1
+(``from tirl_phys.experts import validate``).
 """
 
-from ..validate import KINDS, Violation, is_valid, validate
+from ..judge import KINDS, Violation, is_valid, validate
 from .pibt import pibt_step
 from .result import SolveResult
 from .solver import SOLVERS, solve, solve_detailed

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..judge import PLANNER_STATUSES as STATUSES
 from ..plan import Plan
-from ..validate import PLANNER_STATUSES as STATUSES
 
 CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}  # what a time limit is measured in
 
