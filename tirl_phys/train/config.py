@@ -18,7 +18,14 @@ from ..errors import InputError
 CONFIG_DIR = Path(__file__).with_name("configs")
 #: the experts demos can come from: ODrM* (the paper's), or prioritised planning in index order (labels that give
 #: way by index, for tirl_p; ODrM* where the index order finds no plan)
-DEMO_EXPERTS = ("odrmstar", "priority")
+DEMO_EXPERTS = ("odrmstar", "priority", "lacam")  # and "lacam:REFINE" (LaCAM* refining for REFINE seconds)
+DATA_SOURCES = ("demos", "stream")
+
+
+def _default_mix() -> tuple:
+    from .stream import DEFAULT_MIX  # lazy: the stream module imports dataset, which imports this module
+
+    return tuple(dict(m) for m in DEFAULT_MIX)
 
 
 @dataclass(frozen=True)
@@ -85,6 +92,38 @@ class TrainConfig:
     keep_idle_fraction: float = 1.0
     #: expert samples only from stages <= the current curriculum stage (False: all stages from the start)
     expert_follows_curriculum: bool = False
+
+    # ---- streamed expert data (tirl_phys.train.stream): fresh instances, each sample seen about once
+    #: "demos" (the stored ODrM* demo shards, replayed) or "stream" (worker processes label fresh instances of
+    #: the stream_families mix into blocks while the learner trains; no demo shards)
+    data_source: str = "demos"
+    #: the stream's map-family mix: dicts {family: random|maze|warehouse, weight, sides [lo, hi], agents [lo, hi],
+    #: density [lo, hi] (random only)}
+    stream_families: tuple = field(default_factory=_default_mix)
+    #: samples per block (one block holds tens of instances, so a minibatch mixes many)
+    stream_block: int = 65536
+    #: blocks each worker may hold ready (bounded queue: memory stays flat when the producers run ahead)
+    stream_queue: int = 2
+    #: producer processes (0 = make blocks in the learner's process)
+    stream_workers: int = 1
+    #: drop observations (field + previous action) already seen in the stream
+    stream_dedup: bool = True
+
+    # ---- on-policy relabels where the policy loses time (DDG; tirl_phys.train.relabel), stream runs only
+    #: every this many updates roll the policy out and relabel the windows where it loses time (0 = off)
+    relabel_every: int = 0
+    #: rollouts per round (scenarios drawn from the stream's mix)
+    relabel_rollouts: int = 2
+    #: steps between LaCAM checks of the remaining cost (k)
+    relabel_check_every: int = 16
+    #: steps of the expert's joint plan labelled from the chosen state
+    relabel_steps: int = 32
+    #: LaCAM time limit per check (s)
+    relabel_time_limit: float = 2.0
+    #: softmax temperature of the rollouts (the deployment selection)
+    relabel_temperature: float = 0.3
+    #: largest share of an expert minibatch taken from the relabels (MAPF-GPT-DDG: 25%)
+    relabel_fraction: float = 0.25
 
     # ---- optimisation
     #: total gradient updates
@@ -195,8 +234,22 @@ class TrainConfig:
             raise InputError(f"target_tau must be in [0, 1], got {self.target_tau}")
         if self.dagger_fallback not in ("", "lacam", "portfolio", "pibt"):
             raise InputError(f"dagger_fallback must be '', lacam, portfolio or pibt, got {self.dagger_fallback!r}")
-        if self.demo_expert not in DEMO_EXPERTS:
-            raise InputError(f"demo_expert must be one of {', '.join(DEMO_EXPERTS)}, got {self.demo_expert!r}")
+        if self.demo_expert not in DEMO_EXPERTS and not _is_lacam_refine(self.demo_expert):
+            raise InputError(
+                f"demo_expert must be one of {', '.join(DEMO_EXPERTS)} or lacam:REFINE (seconds), "
+                f"got {self.demo_expert!r}"
+            )
+        if self.data_source not in DATA_SOURCES:
+            raise InputError(f"data_source must be one of {', '.join(DATA_SOURCES)}, got {self.data_source!r}")
+        object.__setattr__(self, "stream_families", tuple(dict(m) for m in self.stream_families))
+        from .stream import parse_mix  # lazy: the stream module imports dataset, which imports this module
+
+        try:
+            parse_mix(self.stream_families)
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+        if self.stream_block < 1 or self.stream_queue < 1 or self.stream_workers < 0:
+            raise InputError("stream_block and stream_queue must be >= 1, stream_workers >= 0")
         if not (isinstance(self.n_step, int) and self.n_step >= 1):
             raise InputError(f"n_step must be an integer >= 1, got {self.n_step!r}")
         if self.collect_temperature < 0:
@@ -229,6 +282,15 @@ class TrainConfig:
             return cls(**d)
         except TypeError as exc:
             raise InputError(f"{source}: {exc}") from None
+
+
+def _is_lacam_refine(expert: str) -> bool:
+    if not expert.startswith("lacam:"):
+        return False
+    try:
+        return float(expert.split(":", 1)[1]) >= 0
+    except ValueError:
+        return False
 
 
 def available_configs() -> list[str]:

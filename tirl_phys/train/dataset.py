@@ -98,6 +98,17 @@ def solve_expert_detailed(
     """
     from ..experts import solve_detailed  # late: keeps `import tirl_phys.train` light
 
+    if expert == "lacam" or expert.startswith("lacam:"):
+        # LaCAM (its first solution: PIBT's speed on easy instances) or LaCAM* refining for REFINE seconds
+        # (MAPF-GPT's labeller is LaCAM3 with its refiner); no ODrM* behind it: LaCAM is complete
+        from ..experts.lacam import solve_lacam
+
+        refine = float(expert.split(":", 1)[1]) if ":" in expert else 0.0
+        res = solve_lacam(scenario, time_limit=time_limit, refine=refine)
+        if res.plan is None:
+            return None, res.status
+        plan = res.plan.trimmed()
+        return Plan(plan.positions, plan.actions, solver=expert, info=plan.info), SOLVED
     if expert == "priority":
         from ..experts.priority import solve_priority
 

@@ -135,17 +135,38 @@ class Trainer:
 
             # once for the run (left to Ray's exit handler): the demos and every DAgger round use this connection
             ray_connect(ray_address)
-        if not any(self.demos_dir.glob("stage*_shard*.npz")) or state is None:
-            # resumable: finished shards are skipped, so this is cheap when the demos already exist
-            ds.generate_demos(config, self.demos_dir, workers=self.workers, progress=progress, ray_address=ray_address)
-        self.demos = ds.load_demos(self.demos_dir, stages=len(config.stages))
-        if not self.demos:
-            raise InputError(f"{self.demos_dir}: no solved demonstrations (all instances timed out?)")
+        self.stream = None
         self.dagger_demos: list[ds.Demo] = []
         self._dagger_round_sizes: list[int] = []
-        self.samples = ds.build_samples(
-            self.demos, config.border, config.keep_idle_fraction, config.seed, progress, self.channels
-        )
+        if config.data_source == "stream":
+            # fresh instances labelled by producer processes while the learner trains (tirl_phys.train.stream);
+            # the number of producers is a run-time choice (--workers): blocks are the same whatever it is
+            from .stream import SampleStream, block_spec
+
+            self.stream = SampleStream(
+                block_spec(config, self.channels),
+                workers=int(workers) if workers is not None else config.stream_workers,
+                queue_blocks=config.stream_queue,
+                dedup=config.stream_dedup,
+            )
+            self.demos = []
+            self.samples = ds.ExpertSamples.empty(self.channels)
+        else:
+            if not any(self.demos_dir.glob("stage*_shard*.npz")) or state is None:
+                # resumable: finished shards are skipped, so this is cheap when the demos already exist
+                ds.generate_demos(
+                    config, self.demos_dir, workers=self.workers, progress=progress, ray_address=ray_address
+                )
+            self.demos = ds.load_demos(self.demos_dir, stages=len(config.stages))
+            if not self.demos:
+                raise InputError(f"{self.demos_dir}: no solved demonstrations (all instances timed out?)")
+            self.samples = ds.build_samples(
+                self.demos, config.border, config.keep_idle_fraction, config.seed, progress, self.channels
+            )
+        # on-policy relabels (DDG, tirl_phys.train.relabel): samples not yet served, consumed once like the stream
+        self.relabel_pool = ds.ExpertSamples.empty(self.channels)
+        self.relabel_served = 0
+        self.relabel_stats: list[dict] = []
 
         # --- counters
         self.updates = 0
@@ -340,15 +361,10 @@ class Trainer:
                 t.from_numpy(b.done).to(self.device),
                 gamma=c.gamma if c.n_step == 1 else t.from_numpy(b.discount).to(self.device),
             )
-        limit = len(self.samples)
-        if c.expert_follows_curriculum:
-            limit = int(self.samples.stage_counts(len(c.stages))[: self.curriculum.stage + 1].sum()) or limit
-        idx = self.rng.integers(0, limit, c.batch_expert)
-        (epos,) = self._augment(self.samples.position[idx])
-        qe = self._q(
-            self.net, ds.unpack_fields(self.samples.field[idx], self.channels), self.samples.prev[idx], epos
-        )  # [B, 5]
-        labels = t.from_numpy(self.samples.label[idx].astype(np.int64)).to(self.device)
+        efield, eprev, eposition, elabel = self._expert_batch(c.batch_expert)
+        (epos,) = self._augment(eposition)
+        qe = self._q(self.net, ds.unpack_fields(efield, self.channels), eprev, epos)  # [B, 5]
+        labels = t.from_numpy(elabel.astype(np.int64)).to(self.device)
         l2 = supcon_imitation_loss(qe, labels, tau=c.tau)
         acc = float((qe.argmax(-1) == labels).float().mean())
         total = c.beta * l2 + (c.alpha * l1 if l1 is not None else 0.0)
@@ -360,6 +376,35 @@ class Trainer:
             total = total + c.ce_weight * lce
         self._last_ce = lce
         return total, l1, l2, acc
+
+    def _expert_batch(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(packed field, prev, position, label) of n expert samples.
+
+        Stored demos: drawn at random (with replacement) from all samples.  Stream: the next samples of the
+        stream, with up to ``relabel_fraction`` of the batch taken (in order, once) from the on-policy relabels.
+        """
+        c = self.config
+        if self.stream is None:
+            limit = len(self.samples)
+            if c.expert_follows_curriculum:
+                limit = int(self.samples.stage_counts(len(c.stages))[: self.curriculum.stage + 1].sum()) or limit
+            idx = self.rng.integers(0, limit, n)
+            s = self.samples
+            return s.field[idx], s.prev[idx], s.position[idx], s.label[idx]
+        r = min(int(c.relabel_fraction * n), len(self.relabel_pool) - self.relabel_served)
+        b = self.stream.next_batch(n - r)
+        if r <= 0:
+            return b.field, b.prev, b.position, b.label
+        sl = slice(self.relabel_served, self.relabel_served + r)
+        self.relabel_served += r
+        p = self.relabel_pool
+        cat = np.concatenate
+        return (
+            cat([b.field, p.field[sl]]),
+            cat([b.prev, p.prev[sl]]),
+            cat([b.position, p.position[sl]]),
+            cat([b.label, p.label[sl]]),
+        )
 
     def update(self) -> dict:
         """One training update (collection + losses + optimiser step); returns its scalars."""
@@ -544,6 +589,10 @@ class Trainer:
             },
             "pending": [dict(st) for st in self._pending],
             "dagger_round_sizes": list(self._dagger_round_sizes),
+            "stream": self.stream.state_dict() if self.stream is not None else None,
+            "relabel_pool": {k: getattr(self.relabel_pool, k) for k in ds.ExpertSamples.__annotations__},
+            "relabel_served": self.relabel_served,
+            "relabel_stats": list(self.relabel_stats),
             "dagger_demos": [
                 {"scenario": _scenario_state(d.scenario), "positions": d.plan.positions, "stage": d.stage}
                 for d in self.dagger_demos
@@ -578,6 +627,12 @@ class Trainer:
             self._add_dagger(dag[k : k + n])
             self._dagger_round_sizes.append(n)
             k += n
+        if self.stream is not None:
+            self.stream.load_state_dict(s["stream"])
+        if s.get("relabel_pool") is not None:
+            self.relabel_pool = ds.ExpertSamples(**{k: np.asarray(v) for k, v in s["relabel_pool"].items()})
+            self.relabel_served = int(s["relabel_served"])
+            self.relabel_stats = list(s["relabel_stats"])
         # RNG streams last: nothing above may draw from them
         self.rng.bit_generator.state = s["rng"]
         self.torch.set_rng_state(s["torch_rng"])
@@ -635,6 +690,16 @@ class Trainer:
                     eps=self.epsilon(), replay=len(self.replay), env_steps=self.env_steps, episodes=self.episodes
                 )
                 row.update(train_seconds=round(self.train_seconds, 1))
+                if self.stream is not None:
+                    st = self.stream
+                    row.update(
+                        samples_seen=st.samples_seen + self.relabel_served,
+                        relabels_seen=self.relabel_served,
+                        stream_blocks=len(st.block_stats),
+                        stream_produced=st.produced,
+                        stream_produce_cpu_s=round(st.produce_cpu_s, 1),
+                        stream_starved_s=round(st.starved_s, 1),
+                    )
                 self._acc = {}
                 self._log(row)
                 bar.set_postfix(loss=f"{row['loss']:.3f}", acc=f"{row['expert_acc']:.2f}", stage=row["stage"])
@@ -659,6 +724,8 @@ class Trainer:
                 self.write_reports()
             bar.update(1)
         bar.close()
+        if self.stream is not None:
+            self.stream.close()  # producers end with the chunk; a later run() restarts them where the stream is
         if self.updates >= c.updates:
             return self.finish()
         return {"updates": self.updates}
@@ -695,6 +762,7 @@ class Trainer:
             "train_seconds": round(self.train_seconds, 1),
             "expert_samples": len(self.samples),
             "base_demos": len(self.demos),
+            "stream": self.stream.summary() if self.stream is not None else None,
             "dagger_demos": len(self.dagger_demos),
             "stage": self.curriculum.stage,
             "final_validation": final,
