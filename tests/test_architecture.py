@@ -20,6 +20,7 @@ ROOT = Path(tirl_phys.__file__).parent
 LAYERS = [
     {"core"},  # contracts, rules, observations, the plan judge, the decision step, frames
     {"benchmarks", "grid", "experts", "policy", "viz"},  # DHC data, the grid backend, planners, networks, recordings
+    {"policy_loader"},  # the one way a policy file is opened (physics, evaluate and the commands use it)
     {"physics", "train", "shield"},  # MuJoCo AGVs (uses viz), training, the PIBT shield (experts + policy)
     {"evaluate", "vda5050"},  # benchmarks of any solver, on the grid or in physics; the VDA 5050 twin
     {"commands"},
@@ -27,7 +28,7 @@ LAYERS = [
 ]
 RANK = {unit: i for i, layer in enumerate(LAYERS) for unit in layer}
 # top-level modules that are not core: they combine units of layer 1
-OWN_UNIT = {"tirl_phys.shield": "shield"}
+OWN_UNIT = {"tirl_phys.shield": "shield", "tirl_phys.policy_loader": "policy_loader"}
 
 
 def _module_name(path: Path) -> str:

@@ -3,9 +3,11 @@
 
 from __future__ import annotations
 
+from .. import policy_loader
 from ..baselines import BASELINES
 from ..errors import InputError
 from ..physics.video_limits import check_video_size
+from ..shield import ORDERS, SHIELD_NOTE, shielded
 
 
 def add_video_options(p) -> None:
@@ -37,8 +39,6 @@ BASELINE_SOLVERS = tuple(BASELINES)  # the hand-written policies a --solver name
 
 def add_shield_options(p) -> None:
     """--shield / --shield-order (``simulate``, ``reproduce``; ``eval`` has its own copy for policy:PATH)."""
-    from ..shield import ORDERS, SHIELD_NOTE
-
     p.add_argument(
         "--shield",
         choices=("pibt",),
@@ -67,17 +67,17 @@ def shield_of(args) -> tuple[str | None, str]:
     return shield, order
 
 
-def load_policy(args):
+def policy_from_args(args):
     """The PolicyLike named by ``--policy CKPT`` (under ``--shield``) or a baseline ``--solver greedy|random``."""
     shield, order = shield_of(args)
     if getattr(args, "policy", None):
-        from ..policy import load
-        from ..shield import shielded
-
-        return shielded(load(args.policy), shield, order)
+        return shielded(policy_loader.load_policy(args.policy), shield, order)
     if getattr(args, "solver", None) in BASELINE_SOLVERS:
         return BASELINES[args.solver]()
     return None
+
+
+load_policy = policy_from_args  # its old name (audit): tirl_phys.policy_loader.load_policy opens a file
 
 
 def add_fleet_options(p, fleet_default: str = "ideal") -> None:

@@ -17,7 +17,9 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..experts.solver import solver_choices
+from ..policy_loader import load_policy
 from ..resources import REAL3_SCENARIO, SHIPPED_POLICY
+from ..shield import shielded
 from ._options import add_fleet_options, add_shield_options, add_video_options, fleet_options, shield_of, video_options
 
 NAME = "reproduce"
@@ -81,16 +83,9 @@ def run(args) -> int:
                 else " (the shipped policy; pass --policy CKPT, or --solver odrmstar to run the expert)"
             )
             raise InputError(f"policy file {path} not found{hint}")
-        import torch
-
-        from ..policy import load
-
         # a decision is one forward pass over 3 observations: extra threads only contend (10x slower
         # on a busy 2-core machine than one thread)
-        torch.set_num_threads(1)
-        from ..shield import shielded
-
-        policy = shielded(load(path), shield, order)
+        policy = shielded(load_policy(path, threads=1), shield, order)
         source = f"policy {path} (sha256 {sha256_file(path)[:12]})" + (
             f" + shield {shield} ({order} order)" if shield else ""
         )

@@ -17,7 +17,7 @@ from ._options import (
     add_shield_options,
     add_video_options,
     fleet_options,
-    load_policy,
+    policy_from_args,
     video_options,
 )
 
@@ -98,7 +98,7 @@ def run(args) -> int:
     if args.deadlock_time is not None:
         raise InputError("--deadlock-time applies to --solver orca only")
     executor, fleet, thresholds = fleet_options(args, sc.num_agents)
-    policy = load_policy(args)
+    policy = policy_from_args(args)
     plan = None
     if policy is not None:
         source = args.policy or args.solver

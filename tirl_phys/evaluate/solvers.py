@@ -28,6 +28,7 @@ from pathlib import Path
 from ..baselines import BASELINES, GreedyPolicy, RandomPolicy
 from ..errors import InputError
 from ..experts.solver import EXECUTOR_ALIASES, PlannerSpec, parse_planner, planner_syntax
+from ..policy_loader import cached_policy, load_policy
 
 RUNS = ("main", "greedy")
 
@@ -128,22 +129,6 @@ def is_deterministic(policy) -> bool:
     return getattr(sel, "mode", sel) == "greedy"
 
 
-def _load(path: str, selection=None):
-    """A checkpoint (``*.pt``: torch) or an ONNX export (``*.onnx``: onnxruntime, one thread)."""
-    if path.lower().endswith(".onnx"):
-        from ..policy.onnx_export import OnnxPolicy
-
-        return OnnxPolicy(path, selection)
-    from ..policy import load
-
-    return load(path, selection)
-
-
-@lru_cache(maxsize=8)
-def _checkpoint(path: str):
-    return _load(path)
-
-
 @lru_cache(maxsize=16)
 def build_policy(spec: SolverSpec, run: str = "main"):
     """The PolicyLike for ``spec`` in ``run`` ("main" or "greedy"), built once per process."""
@@ -158,7 +143,7 @@ def build_policy(spec: SolverSpec, run: str = "main"):
 
         return shielded(build_policy(dataclasses.replace(spec, shield=None), run), spec.shield, spec.shield_order)
     if spec.kind == "policy":
-        base = _checkpoint(spec.name)
+        base = cached_policy(spec.name)  # a checkpoint (*.pt: torch) or an ONNX export (*.onnx: onnxruntime)
         sel = base.selection
         changes = {}
         if spec.selection is not None:
@@ -170,7 +155,7 @@ def build_policy(spec: SolverSpec, run: str = "main"):
         if not changes:
             return base
         sel = dataclasses.replace(sel, **changes)
-        return base.with_selection(sel) if hasattr(base, "with_selection") else _load(spec.name, sel)
+        return base.with_selection(sel) if hasattr(base, "with_selection") else load_policy(spec.name, sel)
     raise ValueError(f"{spec.label} is a planner, not a policy")
 
 

@@ -29,6 +29,7 @@ from ..atomic import atomic_path, write_text_atomic
 from ..cluster import local_map, ray_map
 from ..errors import InputError
 from ..plan import Plan
+from ..policy_loader import cached_policy as _open_cached
 from ..scenario import Scenario
 from .fleet import PRESETS, FleetSpec
 from .margins import VERDICTS, Thresholds
@@ -64,19 +65,9 @@ class Job:
         return (self.case.name, self.executor, "ideal" if self.ideal else self.fleet.name, int(self.seed), self.ideal)
 
 
-_POLICIES: dict = {}
-
-
 def cached_policy(path: str):
-    """The checkpoint at ``path``, loaded once per process (workers run many jobs)."""
-    if path not in _POLICIES:
-        import torch
-
-        from ..policy import load
-
-        torch.set_num_threads(1)  # one decision is a tiny batch: threads only contend
-        _POLICIES[path] = load(path)
-    return _POLICIES[path]
+    """The policy at ``path``, opened once per process (workers run many jobs), on one torch thread."""
+    return _open_cached(path, threads=1)  # one decision is a tiny batch: threads only contend
 
 
 def make_job_executor(kind: str, scenario: Scenario, fleet):
