@@ -69,3 +69,27 @@ def wheel_speeds(cmd: np.ndarray, wheel_radius: float, track: float, max_speed: 
     peak = np.abs(wheels).max(axis=1, keepdims=True)  # [N, 1]
     scale = np.where(peak > max_speed, max_speed / np.maximum(peak, 1e-12), 1.0)
     return wheels * scale
+
+
+def predict_pose(pose: np.ndarray, pending: np.ndarray, lag: np.ndarray, wheel_radius: float, track: float,
+                 dt: float) -> np.ndarray:  # fmt: skip
+    """Where each robot will be when its next command takes effect (a Smith predictor over the actuation delay).
+
+    pose float[N, 3]: the estimate now; pending float[L, N, 2]: the wheel commands (rad/s) of the last L control
+    periods, oldest first; lag int[N] (<= L): robot i's nominal delay in control periods, so its last lag[i]
+    commands are still on their way to the servos and are integrated (unicycle, midpoint rule) from ``pose``.
+    """
+    out = np.array(pose, dtype=np.float64)
+    L = pending.shape[0]
+    for k in range(L):  # command k (oldest first) is still pending for robots with lag > L - 1 - k
+        live = lag > L - 1 - k  # [N]
+        if not live.any():
+            continue
+        w = pending[k]
+        v = 0.5 * wheel_radius * (w[:, 0] + w[:, 1])
+        om = wheel_radius * (w[:, 1] - w[:, 0]) / track
+        mid = out[:, 2] + 0.5 * om * dt
+        out[:, 0] += np.where(live, v * dt * np.cos(mid), 0.0)
+        out[:, 1] += np.where(live, v * dt * np.sin(mid), 0.0)
+        out[:, 2] = np.where(live, wrap_angle(out[:, 2] + om * dt), out[:, 2])
+    return out

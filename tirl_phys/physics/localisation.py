@@ -33,6 +33,15 @@ class Odometry:
         self._rng = rng
         self._last = None
         self.corrections = 0
+        # the localisation watchdog's inputs (read by tirl_phys.physics.safety) and the odometry calibration
+        N = len(self.pose)
+        self.nominal_radius = float(wheel_radius)
+        self.since_code = np.zeros(N)  # odometry distance (m) since the last floor code
+        self.code_read = np.zeros(N, dtype=bool)  # a code read in the last update
+        self.calibrate = False  # re-estimate each wheel's radius from code-to-code distances (self_calibrate)
+        self.calibrations = np.zeros(N, dtype=np.int64)
+        self._counts = np.zeros((N, 2))  # encoder counts (rad, as measured) since the last code reading
+        self._anchor = self.pose.copy()  # the last code reading
 
     def update(self, true_pose: np.ndarray, wheel_angles: np.ndarray) -> None:
         """true_pose float[N, 3]; wheel_angles float[N, 2] (left, right hinge angles, rad)."""
@@ -44,7 +53,9 @@ class Odometry:
         measured = dphi * self._r  # [N, 2] wheel travel as the robot believes it (m)
         if self._noise > 0:
             measured = measured * (1.0 + self._noise * self._rng.standard_normal(measured.shape))
+        self._counts += measured / self._r
         ds = 0.5 * (measured[:, 0] + measured[:, 1])
+        self.since_code += np.abs(ds)
         dth = (measured[:, 1] - measured[:, 0]) / self._track
         mid = self.pose[:, 2] + 0.5 * dth
         self.pose[:, 0] += ds * np.cos(mid)
@@ -56,12 +67,40 @@ class Odometry:
         fy = true_pose[:, 1] / c - 0.5
         d2 = ((fx - np.round(fx)) ** 2 + (fy - np.round(fy)) ** 2) * c * c
         seen = np.flatnonzero(d2 < self._code_r2)
+        self.code_read[:] = False
         if len(seen):
             sp, sh = self._code_noise
             noise = self._rng.standard_normal((len(seen), 3)) * [sp, sp, sh]
             self.pose[seen] = true_pose[seen] + noise
             self.pose[seen, 2] = wrap_angle(self.pose[seen, 2])
             self.corrections += len(seen)
+            self.code_read[seen] = True
+            self.since_code[seen] = 0.0
+            if self.calibrate:
+                self._calibrate(seen)
+            self._anchor[seen] = self.pose[seen]
+            self._counts[seen] = 0.0
+
+    def _calibrate(self, seen: np.ndarray) -> None:
+        """Code-to-code odometry calibration: from the previous code reading to this one the robot drove the
+        distance s (the readings' displacement along its heading) and turned dth (the readings' headings), so
+        its wheels travelled s -/+ dth * track / 2; over the encoder counts that is each wheel's radius.  Only
+        segments of at least half a cell count (a robot standing on a code re-reads it every period)."""
+        a, b = self._anchor[seen], self.pose[seen]
+        counts = self._counts[seen]  # [S, 2] rad
+        th = a[:, 2] + 0.5 * wrap_angle(b[:, 2] - a[:, 2])
+        s = (b[:, 0] - a[:, 0]) * np.cos(th) + (b[:, 1] - a[:, 1]) * np.sin(th)  # signed (reverse: < 0)
+        dth = wrap_angle(b[:, 2] - a[:, 2])
+        travel = np.stack([s - dth * self._track / 2, s + dth * self._track / 2], axis=-1)  # [S, 2] m per wheel
+        long = (np.abs(s) > 0.5 * self._cell) & np.all(np.abs(counts) * self.nominal_radius > 0.4 * self._cell, axis=1)
+        if not long.any():
+            return
+        rows = seen[long]
+        r_meas = travel[long] / counts[long]
+        r0 = self.nominal_radius
+        r_meas = np.clip(r_meas, 0.9 * r0, 1.1 * r0)  # a slip or a bad reading cannot move it more than 10%
+        self._r[rows] += 0.5 * (r_meas - self._r[rows])  # half-way each segment: 3% learned to < 0.5% in 3 cells
+        self.calibrations[rows] += 1
 
 
 class GaussianPose:

@@ -1,0 +1,221 @@
+"""The safety layer's parts on their own: scanner, field sizing, safety functions, obstacles, odometry calibration."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from tirl_phys.errors import InputError
+from tirl_phys.physics.control import predict_pose
+from tirl_phys.physics.localisation import Odometry
+from tirl_phys.physics.obstacles import ObstacleDropper, ObstacleSpec, add_obstacles
+from tirl_phys.physics.safety import (
+    SafetyFunctions,
+    SafetySpec,
+    field_hits,
+    field_lengths,
+    field_speed,
+    limit_wheels,
+    protective_length,
+    ramp_limit,
+    summarise,
+)
+from tirl_phys.physics.scanner import Scanner, ScannerSpec
+from tirl_phys.physics.scene import build_scene
+from tirl_phys.scenario import Scenario
+
+GRID = ["..#...", "......", "..#...", "..#..."]
+
+
+def _scenario() -> Scenario:
+    return Scenario.from_dict({"name": "s", "cell_size": 0.5, "grid": GRID, "starts": [[1, 0], [1, 5], [3, 4]],
+                               "goals": [[1, 5], [1, 0], [0, 0]]})  # fmt: skip
+
+
+def _poses(scene, yaw) -> np.ndarray:
+    q = scene.data.qpos
+    return np.stack([q[scene.qpos_adr], q[scene.qpos_adr + 1], np.asarray(yaw, dtype=float)], axis=1)
+
+
+def test_batched_scanner_equals_mujoco_multiray_with_dropped_obstacles():
+    sc = _scenario()
+    drops = ObstacleSpec(drops=({"kind": "pallet", "cell": [1, 2]}, {"kind": "person", "cell": [0, 4]})).sample(sc, 0)
+    scene = add_obstacles(build_scene(sc), drops)
+    dropper = ObstacleDropper(scene.model, drops, sc, 0.16)
+    assert dropper.update(scene.data, 10.0, _poses(scene, [0, 0, 0])[:, :2])
+    mujoco.mj_kinematics(scene.model, scene.data)
+    spec = ScannerSpec(beams=90, range_noise=0.0)
+    pose = _poses(scene, [0.3, -2.0, 1.0])
+    a = Scanner(scene.model, scene.body, scene.geom_robot, spec, method="batched").scan(scene.data, pose).copy()
+    b = Scanner(scene.model, scene.body, scene.geom_robot, spec, method="mujoco").scan(scene.data, pose).copy()
+    assert np.array_equal(np.isfinite(a), np.isfinite(b))
+    assert np.allclose(np.where(np.isfinite(a), a, 0), np.where(np.isfinite(b), b, 0), atol=1e-9)
+    # robot 0 at (1, 0) facing +x sees the pallet in cell (1, 2): its near face 1.0 - 0.2 = 0.8 m ahead
+    fwd = np.argmin(np.abs(Scanner(scene.model, scene.body, scene.geom_robot, spec).angles))
+    a0 = Scanner(scene.model, scene.body, scene.geom_robot, spec).scan(scene.data, _poses(scene, [0, 0, 0]))
+    assert a0[0, fwd] == pytest.approx(0.8, abs=0.01)
+
+
+def test_scanner_rate_holds_the_last_scan_and_cutoff():
+    scene = build_scene(_scenario())
+    s = Scanner(scene.model, scene.body, scene.geom_robot, ScannerSpec(beams=36, range_noise=0.0))
+    pose = _poses(scene, [0, 0, 0])
+    s.scan(scene.data, pose, time=0.0)
+    s.scan(scene.data, pose, time=0.01)  # within the 30 ms cycle: the same scan
+    assert s.scans == 1
+    s.scan(scene.data, pose, time=0.03)
+    assert s.scans == 2
+    r = s.scan(scene.data, pose, cutoff=0.3)
+    assert np.all(~np.isfinite(r) | (r <= 0.3))
+    with pytest.raises(InputError):
+        ScannerSpec(beams=0)
+
+
+def test_field_sizing_is_iso13855_with_the_stated_numbers():
+    spec = SafetySpec()
+    # T = 70 ms scanner + 10 ms control + 20 ms drive; a = 1.5 m/s^2; C = TZ 65 mm
+    assert spec.reaction_time(0.01) == pytest.approx(0.10)
+    assert protective_length(np.array([0.5]), spec, 0.01)[0] == pytest.approx(0.5 * 0.1 + 0.25 / 3.0 + 0.065)
+    assert protective_length(np.array([0.0]), spec, 0.01)[0] == pytest.approx(0.065)
+    # field sets switched by speed: the band at or above the speed
+    assert field_speed(np.array([0.0, 0.01, 0.05, 0.26, -0.49]), 0.05) == pytest.approx([0, 0.05, 0.05, 0.3, 0.5])
+    prot, warn = field_lengths(np.array([0.26]), spec, 0.01)
+    assert prot[0] == pytest.approx(protective_length(np.array([0.3]), spec, 0.01)[0])
+    assert warn[0] == pytest.approx(prot[0] + 0.3 * 0.3 + 0.05)
+
+
+def test_field_hits_ahead_only_in_the_travel_direction():
+    hl, hw = 0.12, 0.10
+    pts = np.full((4, 2, 2), np.inf)
+    pts[0, 0] = [hl + 0.05, 0.0]  # 5 cm ahead: protective
+    pts[1, 0] = [hl + 0.15, 0.0]  # 15 cm ahead: warning only (field 0.1 / 0.2)
+    pts[2, 0] = [0.0, hw + 0.1]  # beside: nothing
+    pts[3, 0] = [-(hl + 0.05), 0.0]  # behind, robot reversing: protective
+    d = np.array([1.0, 1.0, 1.0, -1.0])
+    p, w, near = field_hits(pts, d, hl, hw, np.full(4, 0.1), np.full(4, 0.2), 0.03)
+    assert p.tolist() == [True, False, False, True]
+    assert w.tolist() == [True, True, False, True]
+    assert near[1] == pytest.approx(0.15)
+    p, w, _ = field_hits(pts, np.zeros(4), hl, hw, np.full(4, 0.1), np.full(4, 0.2), 0.03)
+    assert not p.any() and not w.any()  # standing: no travel field
+    p, _, _ = field_hits(pts, np.zeros(4), hl, hw, np.zeros(4), np.zeros(4), 0.03, turn=np.array([0.2, 0, 0.25, 0]))
+    assert p.tolist() == [True, False, True, False]  # the turning disc
+
+
+def test_drive_limit_ramps_at_the_deceleration():
+    lim = ramp_limit(np.array([np.inf, 0.5, 0.0]), np.array([0.0, 0.0, np.inf]), 1.5, 1.0, 0.01)
+    assert lim[1] == pytest.approx(0.485) and lim[2] == pytest.approx(0.01)
+    assert lim[0] == 0.0  # unlimited before: starts at the target (the speed itself ramps in the servos)
+    w = limit_wheels(np.array([[10.0, 5.0], [1.0, 1.0]]), np.array([0.2, np.inf]), 0.04)
+    assert w[0] == pytest.approx([5.0, 2.5]) and w[1] == pytest.approx([1.0, 1.0])
+
+
+def _update(f, t, prot=False, warn=False, follow=0.0, slip=0.0, since=0.0, moving=0.0, code=False):
+    a = np.array
+    seen = ["robot 1" if prot or warn else ""]
+    return f.update(
+        t, 0.01, a([prot]), a([warn or prot]), seen, a([follow]), a([slip]), a([since]), a([moving]), a([code])
+    )
+
+
+def test_protective_stop_holds_until_clear_for_the_hold_time():
+    f = SafetyFunctions(1, SafetySpec(hold_time=0.5), 0.5)
+    assert _update(f, 0.0)[0] == np.inf
+    assert _update(f, 1.0, warn=True)[0] == pytest.approx(0.25)  # warning field: speed cap
+    assert _update(f, 1.1, prot=True)[0] == 0.0
+    assert _update(f, 1.2)[0] == 0.0  # clear, but not for long enough
+    assert _update(f, 1.69)[0] == 0.0
+    assert _update(f, 1.71)[0] == np.inf
+    kinds = [e["kind"] for e in f.events]
+    assert kinds == ["slowdown", "protective_stop", "slowdown_end", "protective_stop_end"]
+    assert f.events[1]["cause"] == "robot 1" and f.events[1]["time"] == 1.1
+    s = summarise(f.events, 5.0)
+    assert s["protective_stop"] == {"count": 1, "time_s": pytest.approx(0.61)}
+
+
+def test_following_error_and_slip_stop_the_drive():
+    f = SafetyFunctions(1, SafetySpec(following_time=0.2), 0.5)
+    for k in range(19):
+        assert _update(f, k * 0.01, follow=0.1)[0] == np.inf
+    assert _update(f, 0.19, follow=0.1)[0] == 0.0
+    assert f.fault[0] == "following_error"
+    assert _update(f, 0.8, follow=0.01)[0] == np.inf  # cleared after the hold
+    g = SafetyFunctions(1, SafetySpec(slip_time=0.05), 0.5)
+    for k in range(5):
+        t = _update(g, k * 0.01, slip=0.5)
+    assert t[0] == 0.0 and g.fault[0] == "wheel_slip"
+
+
+def test_localisation_watchdog_stops_creeps_and_reports_stuck():
+    f = SafetyFunctions(1, SafetySpec(code_distance=1.6, creep_distance=1.0, hold_time=0.5), 0.5)
+    assert _update(f, 0.0, since=1.0)[0] == np.inf
+    assert _update(f, 0.1, since=1.7)[0] == 0.0  # missed the expected code: navigation fault
+    assert f.fault[0] == "navigation_fault"
+    assert _update(f, 0.7, since=1.7)[0] == pytest.approx(0.05)  # held, now creeping to re-localise
+    assert _update(f, 1.0, since=2.0, code=True)[0] == np.inf  # a code: re-localised
+    assert [e["kind"] for e in f.events] == ["navigation_fault", "creep", "relocalised"]
+    g = SafetyFunctions(1, SafetySpec(code_distance=1.6, creep_distance=1.0, hold_time=0.5), 0.5)
+    _update(g, 0.1, since=1.7)
+    _update(g, 0.7, since=1.7)
+    assert _update(g, 2.0, since=2.8)[0] == 0.0 and g.stuck and g.stuck[0][0] == 0
+    h = SafetyFunctions(1, SafetySpec(code_time=5.0), 0.5)
+    assert _update(h, 0.0, moving=5.1)[0] == 0.0 and "without a correction" in h.events[0]["cause"]
+
+
+def test_obstacle_spec_checks_and_seeded_sampling(tmp_path):
+    sc = _scenario()
+    spec = ObstacleSpec(drops=({"kind": "person", "cell": [0, 1], "time": 2.0},), random=2)
+    a, b = spec.sample(sc, 3), spec.sample(sc, 3)
+    assert a == b and a[0].cell == (0, 1) and a[0].time == 2.0
+    starts_goals = {tuple(c) for c in sc.starts.tolist()} | {tuple(c) for c in sc.goals.tolist()}
+    assert all(not sc.obstacles[d.cell] and d.cell not in starts_goals for d in a[1:])
+    with pytest.raises(InputError, match="not a free cell"):
+        ObstacleSpec(drops=({"cell": [0, 2]},)).sample(sc, 0)
+    with pytest.raises(InputError, match="kind"):
+        ObstacleSpec(drops=({"kind": "forklift"},))
+    p = tmp_path / "obs.json"
+    p.write_text('{"drops": [], "colour": 1}')
+    with pytest.raises(InputError, match="colour"):
+        ObstacleSpec.load(p)
+
+
+def test_dropper_waits_for_a_free_cell_and_measures_clearance():
+    sc = _scenario()
+    drops = ObstacleSpec(drops=({"kind": "pallet", "cell": [1, 0], "time": 1.0},)).sample(sc, 0)
+    scene = add_obstacles(build_scene(sc), drops)
+    d = ObstacleDropper(scene.model, drops, sc, 0.16)
+    xy = _poses(scene, [0, 0, 0])[:, :2]
+    assert not d.update(scene.data, 2.0, xy)  # robot 0 stands on (1, 0)
+    away = xy.copy()
+    away[0] = [5.0, 5.0]
+    assert d.update(scene.data, 3.0, away) and d.placed[0] == 3.0
+    pose = np.array([[1.0, 1.25, 0.0]])  # 1.0 - 0.25 (cell 0's centre x) - 0.2 - 0.12 = 0.43 m
+    gap, who = d.clearance(pose, 0.12, 0.10)
+    assert who == 0 and gap == pytest.approx(1.0 - 0.25 - 0.2 - 0.12)
+
+
+def test_odometry_learns_a_three_percent_tyre_error_in_a_few_cells():
+    r0, track, cell = 0.04, 0.16, 0.5
+    err = np.array([[0.03, 0.03]])
+    odo = Odometry(np.zeros((1, 3)), r0, track, err, 0.0, 0.03, (0.001, 0.0), cell, (1, 40), np.random.default_rng(0))
+    odo.calibrate = True
+    x, phi, step = 0.25, 0.0, 0.005  # drive along +x through the cell centres at 0.25, 0.75, ...
+    odo.update(np.array([[x, 0.25, 0.0]]), np.array([[phi, phi]]))
+    for _ in range(int(4 * cell / step)):  # four cells
+        x += step
+        phi += step / r0
+        odo.update(np.array([[x, 0.25, 0.0]]), np.array([[phi, phi]]))
+    assert odo.calibrations[0] >= 3
+    assert np.abs(odo._r[0] / r0 - 1).max() < 0.005  # from 3% to under 0.5%
+
+
+def test_predict_pose_integrates_the_pending_commands():
+    pose = np.zeros((2, 3))
+    pending = np.tile(np.array([[10.0, 10.0]]), (3, 2, 1))  # [L=3, N=2, 2] 10 rad/s * 0.04 m = 0.4 m/s straight
+    out = predict_pose(pose, pending, np.array([3, 1]), 0.04, 0.16, 0.01)
+    assert out[0, 0] == pytest.approx(3 * 0.004) and out[1, 0] == pytest.approx(0.004)
+    assert out[:, 1:] == pytest.approx(0.0)
+    assert math.isclose(predict_pose(pose, pending, np.array([0, 0]), 0.04, 0.16, 0.01)[0, 0], 0.0)

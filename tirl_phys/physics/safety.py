@@ -1,0 +1,581 @@
+"""The safety functions of a driverless truck (ISO 3691-4), over the whole fleet at once.
+
+What a real AGV does besides following its plan, as pure vectorised functions plus one small stateful
+class (:class:`SafetyFunctions`); :class:`SafetyLayer` wires them to a MuJoCo scene and its scanner.
+
+**Field sizing** (ISO 13855's form ``S = K x T + C``, for a moving truck plus its braking distance).  The
+protective field of a robot driving at speed ``v`` reaches ``S(v) = v T + v^2 / (2 a) + C`` beyond its
+footprint's leading edge, in the direction of travel, ``side_margin`` wider than the footprint on each side:
+
+- ``K = v``: the approach speed is the truck's own (objects in a warehouse aisle stand or move slowly);
+- ``T = t_scanner + control_dt + t_drive``: the scanner's response time (70 ms, data sheet), one control
+  period for the safety controller to read it (10 ms) and the drive's reaction (``drive_reaction``, 20 ms),
+  0.10 s in all;
+- ``v^2 / (2 a)``: braking at the deceleration limit ``decel`` (1.5 m/s^2);
+- ``C = TZ + supplement``: the scanner's measurement tolerance TZ (65 mm, data sheet) plus ``supplement``
+  (0 by default: the cells leave 130 mm between a robot's front and the next shelf).
+
+At 0.5 m/s: ``S = 0.05 + 0.083 + 0.065 = 0.198 m``.  **Field sets switched by speed**: as on a real scanner
+(monitoring cases switched by the drive's safe speed), the fields are not recomputed continuously but taken
+from the set of the speed band above the current speed (bands of ``band`` m/s).  The **warning field**
+reaches ``warning_time`` s of travel and ``warning_margin`` m farther.  An in-place turn gets a disc: the
+swept circle (circumradius) plus the rim's stopping distance and ``turn_margin``.
+
+**Safety functions** (:class:`SafetyFunctions`): *protective stop* (an object in the protective field:
+brake at ``decel``, hold until the field has been clear for ``hold_time``, then restart gently);
+*warning-field speed cap* (``warning_speed``); *following-error stop* (the estimated pose more than
+``following_error`` m from the reference for ``following_time`` s) and *wheel-slip stop* (wheel rim speed
+and ground speed, from an optical ground-speed sensor, differ by more than ``slip_limit`` m/s for
+``slip_time`` s); *localisation watchdog* (the odometry ran ``code_distance`` cells without reading a floor
+code -- a missed expected code -- or ``code_time`` s moving without a correction: a navigation fault; the
+robot stops, then creeps at ``creep_speed`` along its path to re-localise on the next code, and reports
+itself stuck after ``creep_distance`` cells without one).  A robot stopped ``stuck_time`` s by its fields is
+reported stuck too.  All of them act drive-side (a safety-rated path to the drives, not through the
+navigation computer's command queue): a speed limit on the wheels that ramps down at ``decel``.  The
+executor slows the robot's reference clock to the same speed, so a stopped robot is a *delayed* one: its
+plan resumes where it stopped.
+
+Every start and end of a stop, slowdown or fault is an event ``{"time", "robot", "kind", "cause", ...}``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from ..errors import InputError
+from .control import predict_pose
+from .scanner import Scanner, ScannerSpec
+
+SAFETY_MODES = ("on", "off")
+
+#: why a robot's drive is limited, in priority order (the first that applies names it)
+CAUSES = ("stuck", "navigation_fault", "following_error", "wheel_slip", "protective_stop", "creep", "warning")
+
+
+@dataclass(frozen=True)
+class SafetySpec:
+    """Safety settings (SI units); the module docstring says what each one is for."""
+
+    decel: float = 1.5
+    drive_reaction: float = 0.02
+    supplement: float = 0.0
+    band: float = 0.05
+    side_margin: float = 0.03
+    warning_time: float = 0.3
+    warning_margin: float = 0.05
+    warning_speed: float = 0.25
+    turn_margin: float = 0.02
+    hold_time: float = 0.5
+    restart_accel: float = 1.0
+    following_error: float = 0.06
+    following_time: float = 0.2
+    slip_limit: float = 0.15
+    slip_time: float = 0.2
+    code_distance: float = 1.6
+    code_time: float = 15.0
+    creep_speed: float = 0.05
+    creep_distance: float = 1.5
+    stuck_time: float = 60.0
+    scanner: ScannerSpec = field(default_factory=ScannerSpec)
+
+    def __post_init__(self) -> None:
+        for name, v in self.__dict__.items():
+            if name == "scanner":
+                continue
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise InputError(f"safety setting {name} must be a number >= 0, got {v!r}")
+        for name in ("decel", "band", "hold_time", "restart_accel", "creep_speed"):
+            if getattr(self, name) <= 0:
+                raise InputError(f"safety setting {name} must be > 0, got {getattr(self, name)!r}")
+
+    def reaction_time(self, control_dt: float) -> float:
+        """T of ISO 13855: scanner response + one control period + the drive's reaction (s)."""
+        return self.scanner.response_time + control_dt + self.drive_reaction
+
+    def to_dict(self) -> dict:
+        d = {k: v for k, v in self.__dict__.items() if k != "scanner"}
+        d["scanner"] = self.scanner.to_dict()
+        return d
+
+
+# ---------------------------------------------------------------------------------------------- pure functions
+def field_speed(speed: np.ndarray, band: float) -> np.ndarray:
+    """The speed of the field set in use float[N]: the band's upper edge at or above |speed| (m/s)."""
+    return np.ceil(np.abs(np.asarray(speed, dtype=np.float64)) / band - 1e-9).clip(min=0) * band
+
+
+def protective_length(speed: np.ndarray, spec: SafetySpec, control_dt: float) -> np.ndarray:
+    """S = K T + K^2 / (2 a) + C float[N] (m) beyond the footprint, for speeds float[N] (m/s, K = the speed)."""
+    v = np.abs(np.asarray(speed, dtype=np.float64))
+    return v * spec.reaction_time(control_dt) + v * v / (2 * spec.decel) + spec.scanner.tolerance + spec.supplement
+
+
+def field_lengths(speed: np.ndarray, spec: SafetySpec, control_dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(protective, warning) reach float[N] each (m beyond the footprint) of the field set for ``speed``."""
+    v = field_speed(speed, spec.band)
+    prot = protective_length(v, spec, control_dt)
+    return prot, prot + v * spec.warning_time + spec.warning_margin
+
+
+def turn_radius(omega: np.ndarray, circumradius: float, spec: SafetySpec, control_dt: float) -> np.ndarray:
+    """Protective disc radius float[N] (m, from the robot centre) for an in-place turn at ``omega`` (rad/s)."""
+    rim = np.abs(np.asarray(omega, dtype=np.float64)) * circumradius  # the footprint corner's speed
+    return circumradius + rim * spec.reaction_time(control_dt) + rim * rim / (2 * spec.decel) + spec.turn_margin
+
+
+def field_hits(points: np.ndarray, direction: np.ndarray, half_length: float, half_width: float,
+               prot: np.ndarray, warn: np.ndarray, side_margin: float,
+               turn: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Which robots see something in their fields.
+
+    points float[N, B, 2]: scan returns in each robot's frame (inf: none); direction float[N]: +1 forward,
+    -1 reverse, 0 standing (no travel field); prot / warn float[N]: field reaches beyond the footprint (m);
+    turn float[N] or None: protective disc radius of robots turning in place (0 or nan: not turning).
+    Returns (protective bool[N], warning bool[N], nearest float[N]: the closest return inside the
+    warning field, m beyond the footprint's leading edge, inf when none)."""
+    x = points[..., 0] * np.where(direction == 0, 1.0, direction)[:, None]  # [N, B] along the travel direction
+    y = points[..., 1]
+    lateral = np.abs(y) <= half_width + side_margin
+    ahead = x - half_length  # [N, B] beyond the leading edge
+    moving = (direction != 0)[:, None]
+    in_warn = moving & lateral & (ahead > -1e-9) & (ahead <= warn[:, None])
+    in_prot = in_warn & (ahead <= prot[:, None])
+    if turn is not None:
+        r = np.hypot(points[..., 0], points[..., 1])
+        tr = np.nan_to_num(np.asarray(turn, dtype=np.float64), nan=0.0)
+        in_prot = in_prot | ((tr > 0)[:, None] & (r <= tr[:, None]))
+    nearest = np.where(in_warn, ahead, np.inf).min(axis=1)
+    return in_prot.any(axis=1), in_warn.any(axis=1), nearest
+
+
+def ramp_limit(current: np.ndarray, target: np.ndarray, down: float, up: float, dt: float) -> np.ndarray:
+    """The drive's speed limit float[N] moved towards ``target`` by at most down*dt (lower) / up*dt (higher)."""
+    cur = np.where(np.isfinite(current), current, np.maximum(target, 0.0))
+    cap = np.where(np.isfinite(target), target, np.inf)
+    lower = np.maximum(cur - down * dt, cap)
+    higher = np.minimum(cur + up * dt, cap)
+    return np.where(cap < cur, lower, higher)
+
+
+def limit_wheels(wheels: np.ndarray, rim_limit: np.ndarray, wheel_radius: float) -> np.ndarray:
+    """Wheel speeds float[N, 2] (rad/s) scaled down together so no rim exceeds rim_limit float[N] (m/s)."""
+    rim = np.abs(wheels).max(axis=1) * wheel_radius  # [N]
+    scale = np.where(rim > rim_limit, rim_limit / np.maximum(rim, 1e-12), 1.0)
+    return wheels * scale[:, None]
+
+
+def ground_slip(yaw: np.ndarray, qvel_base: np.ndarray, wheel_vel: np.ndarray, wheel_radius: float,
+                track: float) -> np.ndarray:  # fmt: skip
+    """Per robot float[N]: largest |wheel rim speed - ground speed at the wheel| (m/s)."""
+    v = qvel_base[:, 0] * np.cos(yaw) + qvel_base[:, 1] * np.sin(yaw)
+    w = qvel_base[:, 5]
+    ground = np.stack([v - w * track / 2, v + w * track / 2], axis=-1)
+    return np.abs(wheel_vel * wheel_radius - ground).max(axis=1)
+
+
+# ---------------------------------------------------------------------------------------------- the state machine
+RUN, STOPPED = 0, 1
+
+
+class SafetyFunctions:
+    """Per-robot safety state over a run: feed :meth:`update` once per control period.
+
+    It returns every robot's drive speed target (m/s; inf: no limit) and logs events.  A protective stop is
+    held until the protective field has been clear ``hold_time`` s; a fault (following error, slip,
+    navigation) latches until its condition has cleared (navigation: a floor code read), after the same hold.
+    """
+
+    def __init__(self, num_robots: int, spec: SafetySpec, cell_size: float):
+        self.spec = spec
+        self.N = int(num_robots)
+        self.cell = float(cell_size)
+        self.events: list[dict] = []
+        N = self.N
+        self.stop = np.zeros(N, dtype=bool)  # protective stop latched
+        self.clear_since = np.full(N, -np.inf)  # time the protective field became clear
+        self.stop_since = np.full(N, np.inf)
+        self.warn = np.zeros(N, dtype=bool)
+        self.fault = np.array([""] * N, dtype=object)  # "", following_error, wheel_slip, navigation_fault, stuck
+        self.fault_since = np.zeros(N)
+        self.creep = np.zeros(N, dtype=bool)
+        self.creep_from = np.zeros(N)  # odometry distance since the last code when the creep began
+        self.follow_t = np.zeros(N)  # how long each condition has held (s)
+        self.slip_t = np.zeros(N)
+        self.stuck: list[tuple[int, str]] = []  # robots that gave up, with the reason
+
+    def _log(self, t: float, i: int, kind: str, cause: str, **extra) -> None:
+        self.events.append({"time": round(float(t), 4), "robot": int(i), "kind": kind, "cause": cause, **extra})
+
+    def update(self, t: float, dt: float, protective: np.ndarray, warning: np.ndarray, seen: list[str],
+               follow_err: np.ndarray, slip: np.ndarray, since_code: np.ndarray | None,
+               moving_since_code: np.ndarray | None, code_read: np.ndarray | None) -> np.ndarray:  # fmt: skip
+        """One control period at time t (s).  protective / warning bool[N]: something in the field;
+        seen: per robot what the nearest object in its fields is ("" none); follow_err float[N] (m);
+        slip float[N] (m/s); since_code float[N] (cells of odometry since the last floor code), moving_since_code
+        float[N] (s moving since it), code_read bool[N] (a code read this period); the last three None without
+        floor-code localisation.  Returns the drive speed targets float[N] (m/s, inf: no limit)."""
+        sp, N = self.spec, self.N
+        target = np.full(N, np.inf)
+        for i in range(N):
+            if self.fault[i] == "stuck":
+                target[i] = 0.0
+                continue
+            # protective field
+            if protective[i]:
+                self.clear_since[i] = np.inf
+                if not self.stop[i]:
+                    self.stop[i] = True
+                    self.stop_since[i] = t
+                    self._log(t, i, "protective_stop", seen[i] or "object")
+            elif self.stop[i]:
+                if not np.isfinite(self.clear_since[i]):
+                    self.clear_since[i] = t
+                if t - self.clear_since[i] >= sp.hold_time - 1e-9:
+                    self.stop[i] = False
+                    self._log(t, i, "protective_stop_end", "clear", duration=round(t - self.stop_since[i], 4))
+            if self.stop[i] and t - self.stop_since[i] > sp.stuck_time:
+                self._give_up(t, i, f"protective stop for {sp.stuck_time:g} s ({seen[i] or 'object'} in the field)")
+                target[i] = 0.0
+                continue
+            # warning field
+            if warning[i] and not self.warn[i]:
+                self.warn[i] = True
+                self._log(t, i, "slowdown", seen[i] or "object")
+            elif not warning[i] and self.warn[i]:
+                self.warn[i] = False
+                self._log(t, i, "slowdown_end", "clear")
+            # following error / wheel slip
+            self.follow_t[i] = self.follow_t[i] + dt if follow_err[i] > sp.following_error else 0.0
+            self.slip_t[i] = self.slip_t[i] + dt if slip[i] > sp.slip_limit else 0.0
+            if not self.fault[i]:
+                if self.follow_t[i] >= sp.following_time - 1e-9:
+                    self._fault(t, i, "following_error", f"{follow_err[i]:.3f} m from the reference")
+                elif self.slip_t[i] >= sp.slip_time - 1e-9:
+                    self._fault(t, i, "wheel_slip", f"{slip[i]:.3f} m/s wheel slip")
+            elif self.fault[i] in ("following_error", "wheel_slip") and t - self.fault_since[i] >= sp.hold_time:
+                ok = (
+                    follow_err[i] < 0.5 * sp.following_error
+                    if self.fault[i] == "following_error"
+                    else slip[i] < 0.5 * sp.slip_limit
+                )
+                if ok:
+                    self._log(t, i, f"{self.fault[i]}_end", "cleared", duration=round(t - self.fault_since[i], 4))
+                    self.fault[i] = ""
+            # localisation watchdog
+            if since_code is not None:
+                if code_read[i] and (self.creep[i] or self.fault[i] == "navigation_fault"):
+                    self._log(t, i, "relocalised", "floor code read", duration=round(t - self.fault_since[i], 4))
+                    self.creep[i] = False
+                    if self.fault[i] == "navigation_fault":
+                        self.fault[i] = ""
+                elif not self.fault[i] and not self.creep[i]:
+                    if since_code[i] > sp.code_distance:
+                        self._fault(
+                            t, i, "navigation_fault", f"missed the expected floor code ({since_code[i]:.2f} cells)"
+                        )
+                        self.creep_from[i] = since_code[i]
+                    elif moving_since_code[i] > sp.code_time:
+                        self._fault(t, i, "navigation_fault", f"{moving_since_code[i]:.1f} s without a correction")
+                        self.creep_from[i] = since_code[i]
+                elif self.fault[i] == "navigation_fault" and t - self.fault_since[i] >= sp.hold_time:
+                    self.fault[i] = ""
+                    self.creep[i] = True  # stopped and held: now creep on to the next code
+                    self._log(t, i, "creep", "re-localising")
+                if self.creep[i] and since_code[i] - self.creep_from[i] > sp.creep_distance:
+                    self._give_up(t, i, f"no floor code within {sp.creep_distance:g} cells of creeping")
+                    target[i] = 0.0
+                    continue
+            # the drive's target
+            if self.fault[i] or self.stop[i]:
+                target[i] = 0.0
+            elif self.creep[i]:
+                target[i] = sp.creep_speed
+            elif self.warn[i]:
+                target[i] = sp.warning_speed
+        return target
+
+    def _fault(self, t: float, i: int, kind: str, detail: str) -> None:
+        self.fault[i] = kind
+        self.fault_since[i] = t
+        self._log(t, i, kind, detail)
+
+    def _give_up(self, t: float, i: int, why: str) -> None:
+        self.fault[i] = "stuck"
+        self.fault_since[i] = t
+        self.stuck.append((int(i), why))
+        self._log(t, i, "stuck", why)
+
+    def cause(self, i: int) -> str:
+        """Why robot i's drive is limited now ("" when it is not)."""
+        if self.fault[i]:
+            return str(self.fault[i])
+        if self.stop[i]:
+            return "protective_stop"
+        if self.creep[i]:
+            return "creep"
+        return "warning" if self.warn[i] else ""
+
+
+class SafetyLayer:
+    """The safety layer of one executor: scanner, fields, safety functions, delay prediction, obstacles.
+
+    The executor calls :meth:`control_period` once per control period (before its tracking controller) and
+    :meth:`drive` on the wheel commands that reach the servos; it advances robot i's reference clock by
+    ``rate[i]`` control periods per period (0: stopped, a delayed robot).  ``attach`` builds one onto an
+    executor (adding the unplanned obstacles to its scene first).
+    """
+
+    def __init__(self, executor, spec: SafetySpec | None = None, drops=(), seed: int = 0, enabled: bool = True):
+        from .obstacles import ObstacleDropper, add_obstacles  # lazy: obstacles imports this module's siblings
+
+        ex = executor
+        self.spec = spec or SafetySpec()
+        self.ex = ex
+        self.enabled = bool(enabled)  # False: only the unplanned obstacles (``--safety off`` with obstacles)
+        if drops:
+            scene = add_obstacles(ex.scene, drops)
+            ex.scene, ex.model, ex.data = scene, scene.model, scene.data
+            ex._xml = None
+            ex._watch = np.zeros(ex.model.ngeom, dtype=bool)
+            ex._watch[scene.body_geom] = True
+            if ex.fleet is not None:
+                from .fleet import apply_fleet  # lazy: only with a fleet on a rebuilt scene
+
+                apply_fleet(ex.model, scene, ex.fleet)
+        sc = ex.scene
+        self.drops = tuple(drops)
+        self.dropper = ObstacleDropper(ex.model, self.drops, ex.scenario, ex.agv.circumradius) if drops else None
+        self.scanner = Scanner(
+            ex.model, sc.body, sc.geom_robot, self.spec.scanner, np.random.default_rng([seed, 0x5AFE])
+        )
+        N = sc.num_robots
+        self.N = N
+        cfg = ex.config
+        self.dt = cfg.control_dt
+        # the nominal actuation delay of each robot (control periods): what the fleet model says, not the sample
+        self.lag = nominal_lag(ex.fleet, N, cfg.control_dt)
+        self.reset()
+
+    def reset(self) -> None:
+        N, sp = self.N, self.spec
+        self.functions = SafetyFunctions(N, sp, self.ex.scenario.cell_size)
+        self.scanner.reset()
+        if self.dropper is not None:
+            self.dropper.reset()
+        self.rate = np.ones(N)  # reference clock rate of each robot (0..1)
+        self.limit = np.full(N, np.inf)  # the drive's rim-speed limit (m/s)
+        self.pending = np.zeros((int(self.lag.max()) + 1, N, 2))  # last commands, oldest first
+        self.moving_since_code = np.zeros(N)
+        self.protective = np.zeros(N, dtype=bool)
+        self.warning = np.zeros(N, dtype=bool)
+        self.prot_len = np.zeros(N)
+        self.warn_len = np.zeros(N)
+        self.direction = np.zeros(N)
+        self.min_unplanned = (np.inf, -1)  # over the current record interval
+        self.unplanned_min = np.inf  # over the run
+        self.scan_wall = 0.0  # s spent scanning and in the safety functions
+        self.limited_periods = np.zeros(N, dtype=np.int64)  # control periods with the drive limited
+        est = self.ex._estimator
+        if self.enabled and est is not None and hasattr(est, "calibrate"):
+            est.calibrate = True  # odometry self-calibration from code-to-code distances
+
+    # ------------------------------------------------------------------ per control period
+    def control_period(self, sensed: np.ndarray, ref: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """Run the safety functions on this period; returns the pose to control from (the estimate predicted over
+        each robot's nominal actuation delay).  ``ref`` / ``vel`` float[N, 3] / [N, 2]: the reference now."""
+        import time as _time  # lazy: wall-clock accounting only
+
+        t0 = _time.perf_counter()
+        ex, sp, N = self.ex, self.spec, self.N
+        d, agv = ex.data, ex.agv
+        t = float(d.time)
+        true = ex._pose()
+        if self.dropper is not None and self.dropper.update(d, t, true[:, :2]):
+            mujoco.mj_kinematics(ex.model, d)  # the scanner sees it now (mj_step recomputes it anyway)
+        if not self.enabled:
+            return sensed
+        wheel_vel = d.qvel[ex._wheel_vadr]  # [N, 2] rad/s (the encoders' rates)
+        v_meas = 0.5 * agv.wheel_radius * (wheel_vel[:, 0] + wheel_vel[:, 1])
+        w_meas = agv.wheel_radius * (wheel_vel[:, 1] - wheel_vel[:, 0]) / agv.track
+        v_ref, w_ref = vel[:, 0], vel[:, 1]
+        speed = np.maximum(np.abs(v_meas), np.abs(v_ref))
+        direction = np.where(np.abs(v_meas) > 0.02, np.sign(v_meas), np.sign(v_ref))
+        direction = np.where(speed > 1e-3, direction, 0.0)
+        prot, warn = field_lengths(speed, sp, self.dt)
+        turning = (np.abs(v_ref) < 0.05) & (np.maximum(np.abs(w_meas), np.abs(w_ref)) > 0.1)
+        turn = np.where(
+            turning, turn_radius(np.maximum(np.abs(w_meas), np.abs(w_ref)), agv.circumradius, sp, self.dt), 0.0
+        )
+        reach = float(max(warn.max() + agv.half_length, turn.max(), agv.circumradius)) + 0.05
+        ranges = self.scanner.scan(d, true, t, cutoff=reach)
+        hit_p, hit_w, _ = field_hits(self.scanner.points(ranges), direction, agv.half_length, agv.half_width,
+                                     prot, warn, sp.side_margin, turn)  # fmt: skip
+        seen = [self._what(i) if (hit_p[i] or hit_w[i]) else "" for i in range(N)]
+        # following error: the estimate against the reference (what the drive controller knows)
+        follow = np.hypot(sensed[:, 0] - ref[:, 0], sensed[:, 1] - ref[:, 1])
+        slip = ground_slip(true[:, 2], d.qvel[ex._vidx], wheel_vel, agv.wheel_radius, agv.track)
+        est = ex._estimator
+        odo = est is not None and hasattr(est, "since_code")
+        if odo:
+            moving = np.abs(v_meas) > 0.02
+            self.moving_since_code = np.where(est.code_read, 0.0, self.moving_since_code + moving * self.dt)
+        target = self.functions.update(
+            t, self.dt, hit_p, hit_w, seen, follow, slip,
+            est.since_code / ex.scenario.cell_size if odo else None,
+            self.moving_since_code if odo else None,
+            est.code_read if odo else None,
+        )  # fmt: skip
+        self.protective, self.warning, self.prot_len, self.warn_len, self.direction = (
+            hit_p,
+            hit_w,
+            prot,
+            warn,
+            direction,
+        )
+        # the drive's limit ramps down at the braking deceleration and up at the restart acceleration
+        self.limit = ramp_limit(self.limit, target, sp.decel, sp.restart_accel, self.dt)
+        self.limited_periods += np.isfinite(self.limit)
+        rim_ref = np.abs(v_ref) + np.abs(w_ref) * agv.track / 2
+        self.rate = np.where(
+            np.isfinite(self.limit),
+            np.where(rim_ref > 1e-9, np.clip(self.limit / np.maximum(rim_ref, 1e-9), 0.0, 1.0), (self.limit > 0) * 1.0),
+            1.0,
+        )
+        if self.functions.stuck and not ex._failure:
+            i, why = self.functions.stuck[0]
+            ex._failure = f"robot {i} is stuck: {why}"
+        self.scan_wall += _time.perf_counter() - t0
+        return predict_pose(sensed, self.pending, self.lag, agv.wheel_radius, agv.track, self.dt)
+
+    def _what(self, i: int) -> str:
+        """What robot i's nearest return in its fields is: robot k, shelf, wall or an unplanned obstacle."""
+        sc = self.ex.scene
+        r = self.scanner.ranges[i]
+        g = int(self.scanner.hit_geom[i, int(np.argmin(np.where(np.isfinite(r), r, np.inf)))])
+        if g < 0:
+            return "object"
+        if sc.geom_robot[g] >= 0:
+            return f"robot {int(sc.geom_robot[g])}"
+        name = mujoco.mj_id2name(sc.model, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
+        if name.startswith("unplanned/"):
+            k = int(name.split("/")[1])
+            return f"unplanned {self.drops[k].kind} {list(self.drops[k].cell)}"
+        return "wall" if "wall" in name else "shelf"
+
+    def drive(self, issued: np.ndarray, applied: np.ndarray) -> np.ndarray:
+        """issued: this period's wheel commands float[N, 2] (before the delay line, kept for the prediction);
+        applied: what reaches the servos now.  Returns it limited to the drive's safe speed."""
+        if not self.enabled:
+            return applied
+        self.pending = np.roll(self.pending, -1, axis=0)
+        self.pending[-1] = issued
+        return limit_wheels(applied, self.limit, self.ex.agv.wheel_radius)
+
+    def ahead(self) -> np.ndarray:
+        """Physics steps of reference lookahead per robot int[N]: its nominal delay (a command issued now acts then)."""
+        return self.lag * self.ex.config.substeps if self.enabled else np.zeros(self.N, dtype=np.int64)
+
+    def holding(self) -> bool:
+        """True while some robot is held by a safety function (its plan is delayed, not deadlocked)."""
+        return bool(np.any(self.rate == 0.0))
+
+    # ------------------------------------------------------------------ records
+    def record(self, rec: dict) -> None:
+        """At each trace sample: fold the clearance to unplanned obstacles into the sample's obstacle clearance."""
+        if self.dropper is None:
+            return
+        gap, who = self.dropper.clearance(self.ex._pose(), self.ex.agv.half_length, self.ex.agv.half_width)
+        self.unplanned_min = min(self.unplanned_min, gap)
+        if gap < rec["obstacle_clearance"][-1]:
+            rec["obstacle_clearance"][-1] = gap
+            rec["obstacle_robot"][-1] = who
+
+    def report(self, end_time: float) -> dict:
+        events = sorted(self.functions.events + (self.dropper.events if self.dropper else []), key=lambda e: e["time"])
+        return {
+            "mode": "on" if self.enabled else "off",
+            "spec": self.spec.to_dict(),
+            "nominal_lag_periods": [int(v) for v in self.lag],
+            "summary": summarise(events, end_time),
+            "events": events,
+            "stuck": [{"robot": i, "why": w} for i, w in self.functions.stuck],
+            "obstacles": [d.to_dict() for d in self.drops],
+            "unplanned_min_clearance": None if not np.isfinite(self.unplanned_min) else round(self.unplanned_min, 5),
+            "scans": self.scanner.scans,
+            "safety_wall_s": round(self.scan_wall, 4),
+            "limited_time_s": [round(float(v) * self.dt, 3) for v in self.limited_periods],
+        }
+
+
+def nominal_lag(fleet, num_robots: int, control_dt: float) -> np.ndarray:
+    """Each robot's nominal actuation delay int[N] (control periods): a robots entry's fixed latency, else the
+    middle of the spec's range.  The fleet model knows this; the sampled delay of the run it does not."""
+    if fleet is None:
+        return np.zeros(num_robots, dtype=np.int64)
+    spec = fleet.spec
+    lat = np.full(num_robots, 0.5 * (spec.latency[0] + spec.latency[1]))
+    for i, r in enumerate(spec.robots or ()):
+        v = r.get("latency")
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            lat[i] = float(v)
+        elif isinstance(v, (list, tuple)) and len(v) == 2:
+            lat[i] = 0.5 * (float(v[0]) + float(v[1]))
+    return np.rint(lat / control_dt).astype(np.int64)
+
+
+def attach(executor, mode: str = "on", spec: SafetySpec | None = None, drops=(), seed: int = 0):
+    """Give ``executor`` its safety layer (``mode`` on) or none (off: today's executor, bit for bit); returns it."""
+    if mode not in SAFETY_MODES:
+        raise InputError(f"--safety must be one of {', '.join(SAFETY_MODES)}, got {mode!r}")
+    if mode == "off" and not drops:
+        executor.safety = None
+        return None
+    executor.safety = SafetyLayer(executor, spec, drops, seed, enabled=mode == "on")
+    return executor.safety
+
+
+def summarise(events: list[dict], end_time: float) -> dict:
+    """Counts and total durations per kind (a stop still on at the end counts up to ``end_time``)."""
+    kinds = ("protective_stop", "slowdown", "following_error", "wheel_slip", "navigation_fault", "stuck")
+    out = {k: {"count": 0, "time_s": 0.0} for k in kinds}
+    open_: dict[tuple[int, str], float] = {}
+    for e in events:
+        k = e["kind"]
+        if k in out:
+            out[k]["count"] += 1
+            open_[(e["robot"], k)] = e["time"]
+        elif k.endswith("_end") and (e["robot"], k[:-4]) in open_:
+            out[k[:-4]]["time_s"] += e["time"] - open_.pop((e["robot"], k[:-4]))
+        elif k == "relocalised" and (e["robot"], "navigation_fault") in open_:
+            out["navigation_fault"]["time_s"] += e["time"] - open_.pop((e["robot"], "navigation_fault"))
+    for (_, k), t0 in open_.items():
+        if k != "stuck":
+            out[k]["time_s"] += end_time - t0
+    for v in out.values():
+        v["time_s"] = round(v["time_s"], 3)
+    return out
+
+
+__all__ = [
+    "CAUSES",
+    "SAFETY_MODES",
+    "SafetyFunctions",
+    "SafetyLayer",
+    "SafetySpec",
+    "attach",
+    "nominal_lag",
+    "Scanner",
+    "field_hits",
+    "field_lengths",
+    "field_speed",
+    "ground_slip",
+    "limit_wheels",
+    "protective_length",
+    "ramp_limit",
+    "summarise",
+    "turn_radius",
+]

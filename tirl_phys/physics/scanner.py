@@ -1,0 +1,302 @@
+"""A simulated 2D safety laser scanner on every robot: MuJoCo ray casting against the whole scene.
+
+Each robot carries a scan plane ``height`` m above the floor at its centre; ``beams`` rays spread evenly
+over ``fov`` (centred on the robot's forward axis) are cast against every geom of the model except the
+robot's own body (``mj_multiRay``'s ``bodyexclude``), so shelves, walls, other robots and obstacles dropped
+into the scene later (:mod:`.obstacles`) are all seen the same way, from the *true* poses: the scanner is a
+physical sensor, not the localisation's belief.  A scan is taken every ``scan_time`` s (the scanner's scan
+cycle); between two scans the last one is held, as a real scanner's outputs are.  Ranges beyond
+``max_range`` read ``inf`` (nothing seen); ``range_noise`` adds Gaussian noise (m, sigma) to each hit.
+
+The defaults follow a common compact safety laser scanner's data sheet (SICK nanoScan3; figures and
+the decimation argument in ``assets/agv/README.md``, section "Safety scanner"): protective-field range 3 m,
+scan cycle 30 ms, response time 70 ms.  Two scanners on opposite corners of a bidirectional AGV cover the
+full circle, which this model folds into one 360-degree scan plane at the robot's centre.
+
+One :meth:`Scanner.scan` call per control period scans the whole fleet; the installed MuJoCo's batched
+ray API is ``mj_multiRay`` (many rays from one origin), so the call casts one ``mj_multiRay`` per robot,
+with the ray length cut off at ``max_range`` so geoms farther away are skipped by MuJoCo's bounding test.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ..errors import InputError
+
+
+@dataclass(frozen=True)
+class ScannerSpec:
+    """Scanner settings (SI units).  beams: rays per scan; fov: scanning angle (rad, <= 2 pi); max_range (m);
+    scan_time: scan cycle (s); response_time: from an object entering a field to the safety output
+    switching (s; used by the field sizing in :mod:`.safety`); range_noise: sigma of each range (m);
+    height: scan plane above the floor (m); tolerance: the scanner's measurement tolerance TZ (m), a
+    supplement of every protective field."""
+
+    beams: int = 360
+    fov: float = 2 * math.pi
+    max_range: float = 3.0
+    scan_time: float = 0.030
+    response_time: float = 0.070
+    range_noise: float = 0.005
+    height: float = 0.10
+    tolerance: float = 0.065
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.beams, int) and not isinstance(self.beams, bool) and self.beams >= 1):
+            raise InputError(f"scanner beams must be a whole number >= 1, got {self.beams!r}")
+        for name in ("fov", "max_range", "scan_time", "response_time", "height"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InputError(f"scanner {name} must be a positive number, got {v!r}")
+        if self.fov > 2 * math.pi + 1e-9:
+            raise InputError(f"scanner fov must be <= 2 pi rad, got {self.fov!r}")
+        for name in ("range_noise", "tolerance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise InputError(f"scanner {name} must be a number >= 0, got {v!r}")
+
+    def angles(self) -> np.ndarray:
+        """Beam angles float[B] in the robot frame (rad, 0 = forward, counter-clockwise)."""
+        B = self.beams
+        if self.fov >= 2 * math.pi - 1e-9:
+            return -math.pi + (np.arange(B) + 0.5) * (2 * math.pi / B)
+        return -self.fov / 2 + np.arange(B) * (self.fov / max(B - 1, 1))
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+_BOX, _CYL, _SPHERE = (
+    int(mujoco.mjtGeom.mjGEOM_BOX),
+    int(mujoco.mjtGeom.mjGEOM_CYLINDER),
+    int(mujoco.mjtGeom.mjGEOM_SPHERE),
+)
+METHODS = ("batched", "mujoco")
+
+
+class Scanner:
+    """Scans every robot of a scene; ``ranges`` float[N, B] is the latest scan (inf: no return).
+
+    ``robot_geom`` int[ngeom] (the scene's ``geom_robot``: robot index or -1) tells each robot's own geoms,
+    which its rays do not see.  ``method``: ``batched`` (default: every robot's rays against MuJoCo's live
+    geom poses in one vectorised pass; boxes, cylinders and spheres, the primitives a scene holds) or
+    ``mujoco`` (one ``mj_multiRay`` per robot, the reference the batched caster is tested against).
+    Only solid geoms are seen (``contype`` or ``conaffinity`` set: what the physics collides with), so grid
+    lines and goal markers are not.
+    """
+
+    def __init__(self, model: mujoco.MjModel, robot_body: np.ndarray, robot_geom: np.ndarray,
+                 spec: ScannerSpec | None = None, rng: np.random.Generator | None = None,
+                 method: str = "batched"):  # fmt: skip
+        if method not in METHODS:
+            raise InputError(f"scanner method must be one of {', '.join(METHODS)}, got {method!r}")
+        self.spec = spec or ScannerSpec()
+        self.method = method
+        self.model = model
+        self.body = np.asarray(robot_body, dtype=np.int64)  # [N] each robot's base body (excluded from its rays)
+        self.angles = self.spec.angles()  # [B]
+        self.cos, self.sin = np.cos(self.angles), np.sin(self.angles)
+        self._rng = rng if rng is not None else np.random.default_rng(0)
+        N, B = len(self.body), self.spec.beams
+        self.ranges = np.full((N, B), np.inf)
+        self.hit_geom = np.full((N, B), -1, dtype=np.int64)
+        self.refresh(robot_geom)
+        self.reset()
+
+    def refresh(self, robot_geom: np.ndarray) -> None:
+        """Re-read the model's solid geoms (after obstacles were added to a recompiled model)."""
+        m = self.model
+        solid = (m.geom_contype | m.geom_conaffinity) != 0
+        kind = np.isin(m.geom_type, (_BOX, _CYL, _SPHERE))
+        self._geoms = np.flatnonzero(solid & kind)  # [G] candidates of the batched caster
+        self._type = m.geom_type[self._geoms]
+        self._size = m.geom_size[self._geoms]  # [G, 3]
+        self._rbound = m.geom_rbound[self._geoms]
+        self._owner = np.asarray(robot_geom)[self._geoms]  # [G] robot index or -1
+        # the mj_multiRay reference sees the same geoms: solid ones in group 0-5 (all), minus non-solid by group
+        self._groups = None
+
+    def reset(self) -> None:
+        self.ranges[:] = np.inf
+        self.hit_geom[:] = -1
+        self._next = 0.0
+        self.scans = 0  # scans taken (fleet-wide)
+
+    def due(self, time: float) -> bool:
+        """True when a new scan cycle starts at ``time`` (s)."""
+        return time >= self._next - 1e-9
+
+    def scan(self, data: mujoco.MjData, pose: np.ndarray, time: float | None = None,
+             cutoff: float | None = None) -> np.ndarray:  # fmt: skip
+        """Scan from the true poses float[N, 3] (x, y, yaw); returns ranges float[N, B] (m, inf: nothing).
+
+        With ``time`` given, a scan is only taken when its cycle is due (otherwise the last scan is returned).
+        ``cutoff`` (m, <= max_range): returns farther than this are not needed (the largest field) and read inf.
+        ``data`` must hold the current kinematics (after mj_step / mj_forward)."""
+        if time is not None:
+            if not self.due(time):
+                return self.ranges
+            self._next = time + self.spec.scan_time
+        reach = self.spec.max_range if cutoff is None else min(float(cutoff), self.spec.max_range)
+        if self.method == "mujoco":
+            self._scan_mujoco(data, pose, reach)
+        else:
+            self._scan_batched(data, pose, reach)
+        sp = self.spec
+        if sp.range_noise > 0:
+            hit = np.isfinite(self.ranges)
+            self.ranges[hit] += sp.range_noise * self._rng.standard_normal(int(hit.sum()))
+            np.maximum(self.ranges, 0.0, out=self.ranges)
+        self.scans += 1
+        return self.ranges
+
+    def _directions(self, pose: np.ndarray) -> np.ndarray:
+        """World beam directions float[N, B, 3] (horizontal)."""
+        th = pose[:, 2:3]  # [N, 1]
+        c, s = np.cos(th), np.sin(th)
+        out = np.zeros((len(pose), self.spec.beams, 3))
+        out[:, :, 0] = c * self.cos - s * self.sin
+        out[:, :, 1] = s * self.cos + c * self.sin
+        return out
+
+    def _scan_mujoco(self, data: mujoco.MjData, pose: np.ndarray, reach: float) -> None:
+        B = self.spec.beams
+        vec = self._directions(pose)
+        gid = np.zeros(B, dtype=np.int32)
+        dist = np.zeros(B)
+        m = self.model
+        solid = np.zeros(m.ngeom, dtype=bool)
+        solid[self._geoms] = True
+        for i in range(len(self.body)):
+            pnt = np.array([pose[i, 0], pose[i, 1], self.spec.height])
+            mujoco.mj_multiRay(m, data, pnt, vec[i].reshape(-1), None, 1, int(self.body[i]), gid, dist, None, B, reach)
+            r = dist.copy()
+            # grid lines / markers are not solid: a ray that only hits those sees nothing
+            bad = (gid < 0) | (r < 0) | (r > reach)
+            bad |= ~solid[np.maximum(gid, 0)]
+            r[bad] = np.inf
+            self.ranges[i] = r
+            self.hit_geom[i] = np.where(bad, -1, gid)
+
+    def _scan_batched(self, data: mujoco.MjData, pose: np.ndarray, reach: float) -> None:
+        N, B = len(pose), self.spec.beams
+        h = self.spec.height
+        G = self._geoms
+        gpos = data.geom_xpos[G]  # [G, 3]
+        gmat = data.geom_xmat[G].reshape(-1, 3, 3)  # [G, 3, 3] columns: the geom's axes in the world
+        # geoms that cross the scan plane (bounding sphere) and lie within reach of the robot, not its own
+        near_plane = np.abs(gpos[:, 2] - h) <= self._rbound
+        d = np.hypot(pose[:, None, 0] - gpos[None, :, 0], pose[:, None, 1] - gpos[None, :, 1])  # [N, G]
+        cand = (d < reach + self._rbound[None]) & near_plane[None] & (self._owner[None] != np.arange(N)[:, None])
+        ri, gi = np.nonzero(cand)  # pairs, sorted by robot
+        self.ranges[:] = np.inf
+        self.hit_geom[:] = -1
+        if len(ri) == 0:
+            return
+        th = pose[:, 2:3]
+        c, s = np.cos(th), np.sin(th)
+        vx = (c * self.cos - s * self.sin)[ri]  # [P, B] world beam directions (horizontal: z = 0)
+        vy = (s * self.cos + c * self.sin)[ri]
+        origin = np.concatenate([pose[:, :2], np.full((N, 1), h)], axis=1)  # [N, 3]
+        R = gmat[gi]  # [P, 3, 3]
+        lo = np.einsum("pij,pi->pj", R, origin[ri] - gpos[gi])  # [P, 3] origin in the geom frame
+        # directions in the geom frame, one component at a time: ld_j = R[0, j] vx + R[1, j] vy
+        ld = [R[:, 0, j, None] * vx + R[:, 1, j, None] * vy for j in range(3)]  # 3 x [P, B]
+        size = self._size[gi]  # [P, 3]
+        t = np.full((len(ri), B), np.inf)
+        typ = self._type[gi]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for kind, fn in ((_BOX, _slab), (_CYL, _cylinder), (_SPHERE, _sphere)):
+                sel = np.flatnonzero(typ == kind)
+                if len(sel) == len(typ):
+                    t = fn(lo, ld, size)
+                elif len(sel):
+                    t[sel] = fn(lo[sel], [x[sel] for x in ld], size[sel])
+        t[~(t <= reach)] = np.inf
+        starts = np.flatnonzero(np.r_[True, ri[1:] != ri[:-1]])  # first pair of each robot
+        robots = ri[starts]
+        best = np.minimum.reduceat(t, starts, axis=0)  # [n, B]
+        self.ranges[robots] = best
+        arg = _argmin_segments(t, starts)  # [n, B] pair index of each beam's nearest hit
+        geom = G[gi[arg]]
+        self.hit_geom[robots] = np.where(np.isfinite(best), geom, -1)
+
+    def points(self, ranges: np.ndarray | None = None) -> np.ndarray:
+        """Returns float[N, B, 2] in each robot's own frame (x forward, y left); no return: inf."""
+        r = self.ranges if ranges is None else ranges
+        with np.errstate(invalid="ignore"):
+            pts = np.stack([r * self.cos, r * self.sin], axis=-1)
+        pts[~np.isfinite(r)] = np.inf
+        return pts
+
+
+def _entry(tmin: np.ndarray, tmax: np.ndarray) -> np.ndarray:
+    """Distance along the ray of the first surface crossed (the exit when the origin is inside), inf: none."""
+    hit = (tmax >= tmin) & (tmax >= 0)
+    return np.where(hit, np.where(tmin >= 0, tmin, tmax), np.inf)
+
+
+def _interval(o: np.ndarray, d: np.ndarray, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ray parameters [lo, hi] float[P, B] inside the slab |o + t d| <= half (o, half float[P], d float[P, B])."""
+    o, half = o[:, None], half[:, None]
+    t1 = (-half - o) / d
+    t2 = (half - o) / d
+    inside = np.abs(o) <= half  # a direction parallel to the slab: all of the ray or none of it
+    par = d == 0
+    lo = np.where(par, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
+    hi = np.where(par, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
+    return lo, hi
+
+
+def _slab(lo: np.ndarray, ld: list, size: np.ndarray) -> np.ndarray:
+    """Ray-box distances float[P, B]: origins lo float[P, 3] and directions ld (3 x float[P, B]) in the box frame."""
+    a0, b0 = _interval(lo[:, 0], ld[0], size[:, 0])
+    a1, b1 = _interval(lo[:, 1], ld[1], size[:, 1])
+    a2, b2 = _interval(lo[:, 2], ld[2], size[:, 2])
+    return _entry(np.maximum(np.maximum(a0, a1), a2), np.minimum(np.minimum(b0, b1), b2))
+
+
+def _cylinder(lo: np.ndarray, ld: list, size: np.ndarray) -> np.ndarray:
+    """Ray-cylinder (axis z, radius size[0], half height size[1]) distances float[P, B]."""
+    ox, oy = lo[:, 0, None], lo[:, 1, None]
+    dx, dy = ld[0], ld[1]
+    r = size[:, 0, None]
+    a = dx * dx + dy * dy
+    b = ox * dx + oy * dy
+    c = ox * ox + oy * oy - r * r
+    disc = b * b - a * c
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    side = disc >= 0
+    moving = a > 0
+    t0 = np.where(moving, (-b - sq) / a, np.where(c <= 0, -np.inf, np.inf))
+    t1 = np.where(moving, (-b + sq) / a, np.where(c <= 0, np.inf, -np.inf))
+    t0 = np.where(side | ~moving, t0, np.inf)
+    t1 = np.where(side | ~moving, t1, -np.inf)
+    z0, z1 = _interval(lo[:, 2], ld[2], size[:, 1])
+    return _entry(np.maximum(t0, z0), np.minimum(t1, z1))
+
+
+def _sphere(lo: np.ndarray, ld: list, size: np.ndarray) -> np.ndarray:
+    """Ray-sphere distances float[P, B] (directions are unit vectors)."""
+    b = lo[:, 0, None] * ld[0] + lo[:, 1, None] * ld[1] + lo[:, 2, None] * ld[2]
+    c = (lo * lo).sum(axis=1)[:, None] - (size[:, 0] ** 2)[:, None]
+    disc = b * b - c
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    return np.where(disc >= 0, _entry(-b - sq, -b + sq), np.inf)
+
+
+def _argmin_segments(t: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Per segment of rows (starting at ``starts``) and column, the row index of the minimum: int[n, B]."""
+    ends = np.r_[starts[1:], len(t)]
+    out = np.empty((len(starts), t.shape[1]), dtype=np.int64)
+    for k, (a, b) in enumerate(zip(starts, ends)):
+        out[k] = a + np.argmin(t[a:b], axis=0)
+    return out
+
+
+__all__ = ["METHODS", "Scanner", "ScannerSpec"]
