@@ -38,12 +38,15 @@ from ..plan import Plan
 from ..rules import action_between
 from .factsheet import factsheet
 from .messages import DEFAULT_MANUFACTURER, Headers, incoming, outgoing, parameters, topic
-from .schema import MessageError, check, check_version, parse
+from .schema import MessageError, check, check_version, parse, validator
 from .vehicle import OrderRejected, VehicleLogic, error
 
 IDLE, TURN, MOVE, BRAKE, SETTLE = range(5)
 PHASES = ("idle", "turn", "move", "brake", "settle")
 COLLINEAR = 1e-6  # |cross product| (m) below which the next node continues a straight run
+# cell-centre crossings are looked for every this many control periods: at 0.5 m/s a robot moves 2 cm in 4
+# periods of 10 ms, well inside the 5 cm window (cell_tolerance) around a centre it drives through
+CROSSING_EVERY = 4
 INIT_POSITION_TOLERANCE = (0.25, 0.35)  # m, rad: an initPosition this far from what the sensors see is refused
 
 
@@ -145,6 +148,8 @@ class TwinExecutor(Executor):
         scale = self.fleet.limit_scale if self.fleet is not None else np.ones(N)
         self._lin = [_scaled(cfg.linear_limits(), float(k)) for k in scale]
         self._ang = [_scaled(cfg.angular_limits(), float(k)) for k in scale]
+        for name in ("order", "instantActions", "state", "visualization", "connection", "factsheet"):
+            validator(self.twin.version, name)  # compile the schemas now, not inside the first period
         self.stats = {"orders": 0, "orders_rejected": 0, "order_updates": 0, "instant_actions": 0,
                       "invalid_in": 0, "sent": 0, "max_lag_s": 0.0}  # fmt: skip
 
@@ -486,8 +491,10 @@ class TwinExecutor(Executor):
                     if n is not None and any(x["sequenceId"] == n.sequence_id for x in lg.nodes):
                         lg.traverse(n.sequence_id)
                     self._phase[i] = IDLE
-        self._cell_crossings(est, now)
-        self._odometry_age(est)
+        if self._period % CROSSING_EVERY == 0:
+            self._cell_crossings(est, now)
+        if self.fleet is not None and self.fleet.localisation == "odometry":
+            self._odometry_age(est)
         # the references of this period, then the physics steps
         ref_now, vel_now = self._refs(0)
         self._command(ref_now, vel_now)
@@ -533,11 +540,10 @@ class TwinExecutor(Executor):
         moved = np.hypot(*(est[:, :2] - self._prev_est).T)
         self._prev_est = est[:, :2].copy()
         self._since_code += moved
-        if self.fleet is not None and self.fleet.localisation == "odometry":
-            c = self.scenario.cell_size
-            f = est[:, :2] / c - 0.5
-            near = np.hypot(*(f - np.round(f)).T) * c < self.fleet.spec.code_radius
-            self._since_code[near] = 0.0
+        c = self.scenario.cell_size
+        f = est[:, :2] / c - 0.5
+        near = np.hypot(*(f - np.round(f)).T) * c < self.fleet.spec.code_radius
+        self._since_code[near] = 0.0
 
     def localization_score(self, i: int) -> float:
         """1 for ground truth; for odometry it falls with the distance driven since the last floor code (one cell
