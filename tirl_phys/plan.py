@@ -11,6 +11,7 @@ import numpy as np
 
 from .atomic import write_text_atomic
 from .errors import InputError
+from .json_config import read_json
 from .rules import action_between
 
 
@@ -99,12 +100,7 @@ class Plan:
     @classmethod
     def load(cls, path: str | os.PathLike) -> Plan:
         p = Path(path)
-        try:
-            d = json.loads(p.read_text())
-        except FileNotFoundError:
-            raise InputError(f"{p}: no such file") from None
-        except json.JSONDecodeError as exc:
-            raise InputError(f"{p}: invalid JSON ({exc.msg} at line {exc.lineno})") from None
+        d = read_json(p, "plan file", missing="no such file")
         if not isinstance(d, dict) or "positions" not in d:
             raise InputError(f"{p}: not a plan (no 'positions')")
         try:

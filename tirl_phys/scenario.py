@@ -22,6 +22,7 @@ import numpy as np
 
 from .atomic import write_text_atomic
 from .errors import ScenarioError
+from .json_config import check_keys, read_json
 
 DEFAULT_CELL_SIZE = 0.5  # m: the AGV's cell (assets/agv/README.md); JSON, MovingAI and benchmark scenarios alike
 MAX_CELL_SIZE = 10.0  # m: warehouse cells are 0.5-2 m; the physics run time grows with the cell (a cell move at the
@@ -40,6 +41,11 @@ def _components(obstacles: np.ndarray) -> np.ndarray:
 
     lab, _ = label(~obstacles, structure=[[0, 1, 0], [1, 1, 1], [0, 1, 0]])
     return np.where(obstacles, -1, lab)
+
+
+#: the keys of a scenario JSON file: grid, starts and goals are required; cell_size (default 0.5 m) and name
+#: (default: the file's stem) are optional.  Any other key is refused (a misspelt ``cel_size`` is no silent 0.5).
+KEYS = ("grid", "starts", "goals", "cell_size", "name")
 
 
 @dataclass(frozen=True, eq=False)
@@ -173,6 +179,7 @@ class Scenario:
         missing = [k for k in ("grid", "starts", "goals") if k not in d]
         if missing:
             raise ScenarioError(f"{where}missing key(s): {', '.join(missing)}")
+        check_keys(d, KEYS, source, "scenario key", ScenarioError)  # a misspelt optional key is no silent default
         obstacles = parse_grid(d["grid"], source)
         return cls(
             obstacles,
@@ -215,13 +222,7 @@ class Scenario:
             raise ScenarioError(f"{p}: no such file")
         suffix = p.suffix.lower()
         if suffix == ".json":
-            try:
-                d = json.loads(p.read_text())
-            except json.JSONDecodeError as exc:
-                raise ScenarioError(f"{p}: invalid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
-            except UnicodeDecodeError:
-                raise ScenarioError(f"{p}: not a text file") from None
-            return cls.from_dict(d, str(p))
+            return cls.from_dict(read_json(p, "scenario file", error=ScenarioError), str(p))
         if suffix == ".scen":
             return read_movingai_scen(p, agents)
         if suffix == ".npz":

@@ -24,6 +24,8 @@ from collections import defaultdict
 from pathlib import Path
 
 from ..atomic import write_text_atomic
+from ..errors import InputError
+from ..json_config import read_json
 from .paper import paper_solvers, paper_steps, table3
 from .records import ENDS, CaseRecord, sort_key
 
@@ -133,16 +135,9 @@ def write_report(report: dict, out: str | os.PathLike) -> Path:
 
 
 def load_report(directory: str | os.PathLike) -> dict:
-    from ..errors import InputError
-
     p = Path(directory)
     p = p / REPORT if p.is_dir() else p
-    try:
-        d = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{p}: no such file (run tirl-phys eval --out {p.parent} first)") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{p}: invalid JSON ({exc.msg} at line {exc.lineno})") from None
+    d = read_json(p, "report", missing=f"no such file (run tirl-phys eval --out {p.parent} first)")
     if not isinstance(d, dict) or not {"solver", "suite", "results"} <= set(d):
         raise InputError(f"{p}: not an evaluation report (needs solver, suite and results)")
     return d

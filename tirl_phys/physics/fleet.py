@@ -29,7 +29,6 @@ Bad values raise :class:`~tirl_phys.errors.InputError` naming the field (and the
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..json_config import check_keys, read_json
 
 LOCALISATIONS = ("truth", "odometry", "gaussian")
 _RANGES = ("limit_scale", "motor_scale", "latency", "friction", "start_skew", "pause_duration")
@@ -158,9 +158,7 @@ class FleetSpec:
             base = dataclasses.asdict(preset(d.pop("preset")))
             base.pop("source", None)
         names = {f.name for f in dataclasses.fields(cls)} - {"source"}
-        for key in d:
-            if key not in names:
-                raise InputError(f"{where}fleet field {key} is unknown (known: {', '.join(sorted(names))})")
+        check_keys(d, names, source, "fleet field")
         base.update(d)
         if "name" not in d:  # a file is named by itself, also when it starts from a preset
             base["name"] = Path(source).stem if source else "custom"
@@ -169,13 +167,7 @@ class FleetSpec:
     @classmethod
     def load(cls, path: str | Path) -> FleetSpec:
         p = Path(path)
-        try:
-            d = json.loads(p.read_text())
-        except FileNotFoundError:
-            raise InputError(f"{p}: fleet file not found") from None
-        except json.JSONDecodeError as exc:
-            raise InputError(f"{p}: invalid JSON ({exc.msg} at line {exc.lineno})") from None
-        return cls.from_dict(d, str(p))
+        return cls.from_dict(read_json(p, "fleet file"), str(p))
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

@@ -19,12 +19,12 @@ from the grid reference, a rules conflict, a run stopped early), ``CLEAN`` (none
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import InputError
+from ..json_config import check_keys, read_json
 
 VERDICTS = ("CLEAN", "MARGIN", "COLLISION")
 
@@ -52,9 +52,7 @@ class Thresholds:
         if not isinstance(d, dict):
             raise InputError(f"{where}thresholds must be a JSON object")
         names = {f.name for f in dataclasses.fields(cls)}
-        for k in d:
-            if k not in names:
-                raise InputError(f"{where}threshold {k} is unknown (known: {', '.join(sorted(names))})")
+        check_keys(d, names, source, "threshold")
         try:
             return cls(**d)
         except InputError as exc:
@@ -65,13 +63,7 @@ class Thresholds:
         if path is None:
             return cls()
         p = Path(path)
-        try:
-            d = json.loads(p.read_text())
-        except FileNotFoundError:
-            raise InputError(f"{p}: thresholds file not found") from None
-        except json.JSONDecodeError as exc:
-            raise InputError(f"{p}: invalid JSON ({exc.msg} at line {exc.lineno})") from None
-        return cls.from_dict(d, str(p))
+        return cls.from_dict(read_json(p, "thresholds file"), str(p))
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
