@@ -24,7 +24,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from tirl_phys.atomic import write_text_atomic  # noqa: E402
 from tirl_phys.errors import InputError  # noqa: E402
-from tirl_phys.physics.consts import DEFAULT_EXECUTOR, EXECUTORS  # noqa: E402
+from tirl_phys.physics.executors import DEFAULT_EXECUTOR, EXECUTORS  # noqa: E402
 from tirl_phys.physics.reference import Reference, reference_meta  # noqa: E402
 from tirl_phys.physics.run import run_physics, summary  # noqa: E402
 from tirl_phys.resources import REAL3_DIR, REAL3_SCENARIO, SHIPPED_POLICY, data_root  # noqa: E402

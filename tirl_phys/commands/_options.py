@@ -82,13 +82,12 @@ load_policy = policy_from_args  # its old name (audit): tirl_phys.policy_loader.
 
 def add_fleet_options(p, fleet_default: str = "ideal") -> None:
     """``--executor``, ``--fleet``, ``--fleet-seed``, ``--thresholds`` (``simulate``, ``reproduce``)."""
-    from ..physics.consts import DEFAULT_EXECUTOR, EXECUTORS
+    from ..physics.executors import DEFAULT_EXECUTOR, help_text
 
     p.add_argument(
         "--executor",
         default=DEFAULT_EXECUTOR,
-        help=f"{' | '.join(EXECUTORS)}: dependency-safe (ADG) or global lockstep execution "
-        f"(default {DEFAULT_EXECUTOR})",
+        help=f"how the robots execute (default {DEFAULT_EXECUTOR}): {help_text()}",
     )
     p.add_argument(
         "--fleet",
@@ -102,12 +101,11 @@ def add_fleet_options(p, fleet_default: str = "ideal") -> None:
 
 def fleet_options(args, num_robots: int):
     """(executor name, Fleet, Thresholds) from the parsed options; InputError naming the field."""
-    from ..physics.consts import EXECUTORS
+    from ..physics.executors import executor_info
     from ..physics.fleet import resolve
     from ..physics.margins import Thresholds
 
-    if args.executor not in EXECUTORS:
-        raise InputError(f"--executor: unknown executor {args.executor!r} (known: {', '.join(EXECUTORS)})")
+    executor_info(args.executor, "--executor")  # InputError naming the known executors
     fleet = resolve(args.fleet).sample(num_robots, args.fleet_seed)
     return args.executor, fleet, Thresholds.load(args.thresholds)
 

@@ -28,7 +28,7 @@ def run(args) -> int:
     from ..atomic import write_text_atomic
     from ..errors import InputError
     from ..physics.audit import audit
-    from ..physics.run import grid_reference
+    from ..physics.executors import grid_reference
     from ..physics.trace import PhysicsTrace
     from ..plan import Plan
     from ._options import load_policy

@@ -34,13 +34,13 @@ SOLVERS = solver_choices(baselines=True, executors=True)
 
 def add_arguments(p) -> None:
     p.add_argument("scenario", help="scenario file (.json, .scen, benchmark .npz#K)")
-    src = p.add_mutually_exclusive_group(required=True)
+    src = p.add_mutually_exclusive_group()  # none with --executor orca (it finds its own paths)
     src.add_argument("--policy", metavar="CKPT", help="policy checkpoint (tirl_phys.policy.load)")
     src.add_argument(
         "--solver",
         choices=SOLVERS,
         help=f"planner whose plan is executed ({', '.join(PLANNERS)}), a hand-written baseline policy (greedy, random) "
-        "or ORCA on the AGVs (orca: BFS paths as waypoints, RVO2 velocities, no grid steps)",
+        "or orca (the same as --executor orca: ORCA on the AGVs, BFS paths as waypoints, no grid steps)",
     )
     src.add_argument("--plan", metavar="FILE", help="a saved plan (plan.json) to execute")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; files replaced atomically)")
@@ -78,7 +78,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from ..errors import InputError
-    from ..physics.executor import ExecutorConfig
+    from ..physics.executors import REGISTRY, ExecutorConfig, OrcaConfig
     from ..physics.run import RECORDING, VIDEO, run_physics
     from ..plan import Plan
     from ..scenario import Scenario
@@ -93,18 +93,35 @@ def run(args) -> int:
     if "sim_dt" in overrides and "control_dt" not in overrides:
         overrides["control_dt"] = 2 * overrides["sim_dt"]
     config = ExecutorConfig(**overrides)
-    if args.solver in EXECUTOR_ALIASES:
-        return run_orca(args, sc, config, size, speed)
-    if args.deadlock_time is not None:
-        raise InputError("--deadlock-time applies to --solver orca only")
+    if args.solver in EXECUTOR_ALIASES:  # --solver orca is --executor orca (it finds its own paths)
+        args.executor, args.solver = args.solver, None
     executor, fleet, thresholds = fleet_options(args, sc.num_agents)
+    follows = REGISTRY[executor].follows_plan
+    given = args.policy or args.solver or args.plan
+    if follows and not given:  # argparse's own usage error (the group is optional only for --executor orca)
+        print(
+            f"tirl-phys simulate: error: one of the arguments --policy --solver --plan is required "
+            f"(--executor {executor} executes a policy or a plan)",
+            file=sys.stderr,
+        )
+        raise SystemExit(2)
+    if not follows and given:
+        raise InputError(f"--executor {executor} finds its own paths: drop --policy / --solver / --plan")
+    settings = None
+    if executor == "orca":
+        opts = {"max_steps": args.max_steps}
+        if args.deadlock_time is not None:
+            opts["deadlock_time"] = args.deadlock_time
+        settings = OrcaConfig(**opts)
+    elif args.deadlock_time is not None:
+        raise InputError("--deadlock-time applies to --executor orca only")
     policy = policy_from_args(args)
     plan = None
     if policy is not None:
         source = args.policy or args.solver
     elif args.plan:
         plan, source = Plan.load(args.plan), args.plan
-    else:
+    elif args.solver:
         from ..experts import solve_detailed
 
         res = solve_detailed(sc, args.solver, time_limit=args.time_limit)
@@ -112,6 +129,8 @@ def run(args) -> int:
             print(f"tirl-phys simulate: {args.solver} found no plan ({res.status}: {res.reason})", file=sys.stderr)
             return 1
         plan, source = res.plan, args.solver
+    else:
+        source = executor
     run = run_physics(
         sc,
         args.out,
@@ -130,49 +149,16 @@ def run(args) -> int:
         executor=executor,
         fleet=fleet,
         thresholds=thresholds,
+        settings=settings,
     )
     print(run.audit.verdict())
-    extras = (f" + {VIDEO}" if args.video else "") + (f" + {RECORDING}" if args.rerun else "")
-    print(f"wrote {run.out}/ (audit.json, plan.json, trace){extras}")
-    return 0 if run.ok else 1
-
-
-def run_orca(args, sc, config, size, speed) -> int:
-    """``--solver orca``: ORCA on the AGVs (tirl_phys.physics.orca_executor); exit 0 iff goals reached and clean."""
-    from ..physics.orca_executor import OrcaConfig, OrcaExecutor, video_view
-    from ..physics.run import RECORDING, VIDEO, finish_run
-
-    if args.video:
-        from ..physics import gl
-
-        gl.require()  # fail before minutes of simulation, not after
-    opts = {"max_steps": args.max_steps}
-    if args.deadlock_time is not None:
-        opts["deadlock_time"] = args.deadlock_time
-    ex = OrcaExecutor(sc, OrcaConfig(**opts), config)
-    progress = not args.no_progress
-    trace = ex.run_orca(progress=progress)
-    run = finish_run(
-        ex,
-        trace,
-        None,
-        args.out,
-        video=args.video,
-        rerun=args.rerun,
-        size=size,
-        speed=speed,
-        source="orca",
-        info={"scenario_file": str(args.scenario)},
-        video_trace=video_view(trace),
-        progress=progress,
-    )
-    o = run.trace.info["orca"]
-    print(run.audit.verdict())
-    print(
-        f"ORCA: {o['end']} after {o['time_s']:.1f} s simulated ({o['step_equivalents']:.1f} nominal cell moves of "
-        f"{o['cell_time_s']:.2f} s; limit {o['time_limit_s']:.0f} s), {o['on_goal']}/{trace.num_robots} robots on "
-        f"their goals" + (f"; {o['outcome']}" if o["outcome"] else "")
-    )
+    o = run.trace.info.get("orca")
+    if o is not None:
+        print(
+            f"ORCA: {o['end']} after {o['time_s']:.1f} s simulated ({o['step_equivalents']:.1f} nominal cell moves "
+            f"of {o['cell_time_s']:.2f} s; limit {o['time_limit_s']:.0f} s), {o['on_goal']}/{run.trace.num_robots} "
+            "robots on their goals" + (f"; {o['outcome']}" if o["outcome"] else "")
+        )
     extras = (f" + {VIDEO}" if args.video else "") + (f" + {RECORDING}" if args.rerun else "")
     print(f"wrote {run.out}/ (audit.json, plan.json, trace){extras}")
     return 0 if run.ok else 1

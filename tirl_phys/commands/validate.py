@@ -43,8 +43,13 @@ def add_arguments(p) -> None:
     )
     src.add_argument("--plan", metavar="FILE", help="a saved plan.json to execute (single scenario only)")
     p.add_argument("--fleet", default="realistic", help="fleet preset (ideal, realistic, harsh) or JSON file")
+    from ..physics.executors import DEFAULT_EXECUTOR, help_text
+
     p.add_argument(
-        "--executor", default="adg", help="lockstep | adg, or a comma list to compare them on the same seeds"
+        "--executor",
+        default=DEFAULT_EXECUTOR,
+        help="an executor, or a comma list to compare them on the same seeds (the first is the primary one; "
+        f"default {DEFAULT_EXECUTOR}): {help_text()}",
     )
     p.add_argument("--runs", type=int, required=True, help="Monte-Carlo runs (fleet seeds) per case")
     p.add_argument("--seed", type=int, default=0, help="first fleet seed (default 0)")
@@ -74,19 +79,17 @@ def _plan(scenario, solver: str, time_limit: float):
 def build(args):
     """Parse and check everything (no file written): -> (jobs, config)."""
     from ..errors import InputError
+    from ..experts.solver import EXECUTOR_ALIASES
     from ..physics.campaign import Case, Job
-    from ..physics.executor import EXECUTORS
+    from ..physics.executors import REGISTRY, parse_executors
     from ..physics.fleet import resolve
     from ..physics.margins import Thresholds
     from ..plan import Plan
     from ..scenario import Scenario
 
-    executors = [e.strip() for e in str(args.executor).split(",") if e.strip()]
-    for e in executors:
-        if e not in EXECUTORS:
-            raise InputError(f"--executor: unknown executor {e!r} (known: {', '.join(EXECUTORS)})")
-    if not executors or len(set(executors)) != len(executors):
-        raise InputError(f"--executor: give each of {', '.join(EXECUTORS)} at most once, got {args.executor!r}")
+    executors = parse_executors(args.executor)
+    if args.solver in EXECUTOR_ALIASES:  # --solver orca is --executor orca: it finds its own paths, no plan
+        executors = [args.solver]
     if args.runs <= 0:
         raise InputError(f"--runs must be positive, got {args.runs}")
     if args.workers <= 0:
@@ -134,10 +137,9 @@ def build(args):
         plan = Plan.load(args.plan)
         source = f"plan {args.plan}"
         cases = [Case(scenarios[0].name, scenarios[0], plan)]
-    elif args.solver == "orca":
-        source = "orca"
+    elif args.solver in EXECUTOR_ALIASES or not any(REGISTRY[e].follows_plan for e in executors):
+        source = ", ".join(executors)
         cases = [Case(s.name, s) for s in scenarios]
-        executors = ["orca"]  # continuous: no plan for lockstep / adg to execute
     else:
         source = f"solver {args.solver}"
         cases = [Case(s.name, s, _plan(s, args.solver, args.time_limit)) for s in scenarios]

@@ -31,6 +31,7 @@ from ..errors import InputError
 from ..plan import Plan
 from ..policy_loader import cached_policy as _open_cached
 from ..scenario import Scenario
+from .executors import REGISTRY, make_executor
 from .fleet import PRESETS, FleetSpec
 from .margins import VERDICTS, Thresholds
 
@@ -71,34 +72,21 @@ def cached_policy(path: str):
 
 
 def make_job_executor(kind: str, scenario: Scenario, fleet):
-    """A job's executor: ``lockstep`` / ``adg`` (:func:`.executor.make_executor`) or ``orca`` (ORCA on the AGVs)."""
-    if kind == "orca":
-        from .orca_executor import OrcaExecutor
-
-        return OrcaExecutor(scenario, fleet=fleet)
-    from .executor import make_executor
-
+    """A job's executor (any name of the registry, :func:`.executors.make_executor`)."""
     return make_executor(kind, scenario, fleet=fleet)
 
 
 def execute(job: Job, progress: bool = False):
-    """Run one job -> (executor, trace, reference plan)."""
+    """Run one job -> (executor, trace, reference plan or None)."""
     sc = job.case.scenario
     spec = PRESETS["ideal"] if job.ideal else job.fleet
     fleet = spec.sample(sc.num_agents, job.seed)
     ex = make_job_executor(job.executor, sc, fleet)
-    if job.executor == "orca":  # no grid reference: ORCA has no plan
-        return ex, ex.run_orca(progress=progress), None
-    if job.policy is not None:
-        from ..rollout import rollout
-
-        policy = cached_policy(job.policy)
-        trace = ex.run_policy(policy, seed=job.policy_seed, max_steps=job.max_steps, progress=progress)
-        reference, _ = rollout(sc, policy, trace.info["max_steps"], np.random.default_rng(job.policy_seed))
-    else:
-        trace = ex.run_plan(job.case.plan, progress=progress)
-        reference = job.case.plan
-    return ex, trace, reference
+    follows = REGISTRY[job.executor].follows_plan  # ORCA finds its own paths: no plan, no policy, no reference
+    policy = cached_policy(job.policy) if follows and job.policy is not None else None
+    plan = job.case.plan if follows and policy is None else None
+    trace = ex.run(policy=policy, plan=plan, seed=job.policy_seed, max_steps=job.max_steps, progress=progress)
+    return ex, trace, ex.reference(trace, policy=policy, plan=plan, seed=job.policy_seed)
 
 
 def run_job(job: Job) -> dict:
@@ -360,11 +348,6 @@ def keep_worst(job: Job, out: Path, progress: bool = False, video: bool = True) 
     from .run import RECORDING, VIDEO, finish_run
 
     ex, trace, reference = execute(job)
-    view = None
-    if job.executor == "orca":
-        from .orca_executor import video_view
-
-        view = video_view(trace)
     run = finish_run(
         ex,
         trace,
@@ -375,7 +358,6 @@ def keep_worst(job: Job, out: Path, progress: bool = False, video: bool = True) 
         source=f"{job.case.name} / {job.executor} / fleet {job.fleet.name} seed {job.seed}",
         progress=progress,
         thresholds=job.thresholds,
-        video_trace=view,
     )
     files = {"dir": str(run.out), "rrd": str(run.out / RECORDING)}
     if video:

@@ -34,8 +34,3 @@ GROUP_SCENE = 0
 GROUP_MARKERS = 1
 GROUP_VISUAL = 2
 GROUP_COLLISION = 3
-
-# executors (``--executor``): the global lockstep (tirl_phys.physics.executor) and the dependency-safe ADG one
-# (tirl_phys.physics.adg); the default is ADG, which met the issue-11 targets (README "Fleet model")
-EXECUTORS = ("lockstep", "adg")
-DEFAULT_EXECUTOR = "adg"

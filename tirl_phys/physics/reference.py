@@ -121,7 +121,7 @@ def reference_meta(
     import numpy as np
 
     from .. import __version__
-    from .executor import ExecutorConfig
+    from .executors import ExecutorConfig
 
     tr, r = rep.trace, rep.audit.to_dict()
     meta = {

@@ -25,10 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from ..plan import Plan
-from ..rollout import rollout
 from ..scenario import Scenario
 from .audit import Audit, audit, write_run
-from .executor import DEFAULT_EXECUTOR, ExecutorConfig, make_executor
+from .executors import DEFAULT_EXECUTOR, ExecutorConfig, grid_reference, make_executor  # noqa: F401  (grid_reference: old path)
 from .margins import Thresholds
 from .trace import PhysicsTrace
 
@@ -73,11 +72,6 @@ def video_speed(sim_seconds: float, limit: float = MAX_VIDEO_SECONDS) -> float:
     return float(-(-sim_seconds // limit))  # ceil: 2x, 3x, ... so sim time on screen stays readable
 
 
-def grid_reference(scenario: Scenario, policy, seed: int, max_steps: int) -> Plan:
-    """The pure grid rollout of ``policy`` with the run's seed and step limit: what a policy run must equal."""
-    return rollout(scenario, policy, int(max_steps), np.random.default_rng(int(seed)))[0]
-
-
 def run_physics(
     scenario: Scenario,
     out: str | Path,
@@ -98,29 +92,26 @@ def run_physics(
     executor: str = DEFAULT_EXECUTOR,
     fleet=None,
     thresholds: Thresholds | None = None,
+    settings=None,
 ) -> PhysicsRun:
     """Run ``scenario`` in physics with ``policy`` (PolicyLike; closed loop) or ``plan`` and write the run folder.
 
     The audit compares the executed cells with :func:`grid_reference` (policy mode) or with the plan
     itself (plan mode).  ``speed``: sim seconds per video second (default :func:`video_speed`: real
     time up to a minute of simulated time, faster beyond).  ``info``: extra fields for trace.json.
-    ``executor``: "adg" (dependency-safe, the default) or "lockstep"; ``fleet``: a sampled
-    :class:`~tirl_phys.physics.fleet.Fleet` (None: ideal robots); ``thresholds``: the audit's margins.
+    ``executor``: a name of :data:`~.executors.EXECUTORS` ("adg", the default, "lockstep" or "orca", which
+    takes neither a policy nor a plan); ``settings``: that executor's own settings (AdgSettings, OrcaConfig);
+    ``fleet``: a sampled :class:`~tirl_phys.physics.fleet.Fleet` (None: ideal robots); ``thresholds``: the
+    audit's margins.
     """
-    if (policy is None) == (plan is None):
-        raise ValueError("pass exactly one of policy and plan")
     if video:
         from . import gl
 
         gl.require()  # fail before minutes of simulation, not after
     t0, c0 = time.perf_counter(), time.process_time()
-    ex = make_executor(executor, scenario, config, fleet=fleet)
-    if policy is not None:
-        trace = ex.run_policy(policy, seed=seed, max_steps=max_steps, progress=progress)
-        reference = grid_reference(scenario, policy, seed, trace.info["max_steps"])
-    else:
-        trace = ex.run_plan(plan, progress=progress)
-        reference = plan
+    ex = make_executor(executor, scenario, config, fleet=fleet, settings=settings)
+    trace = ex.run(policy=policy, plan=plan, seed=seed, max_steps=max_steps, progress=progress)
+    reference = ex.reference(trace, policy=policy, plan=plan, seed=seed)
     timings = {"physics_s": time.perf_counter() - t0, "physics_cpu_s": time.process_time() - c0}
     return finish_run(
         ex,
@@ -181,7 +172,7 @@ def finish_run(
         t, c = time.perf_counter(), time.process_time()
         rendered = render_video(
             executor.model,
-            trace if video_trace is None else video_trace,
+            executor.video_view(trace) if video_trace is None else video_trace,
             out / VIDEO,
             width=width,
             height=height,

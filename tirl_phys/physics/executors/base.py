@@ -1,0 +1,509 @@
+"""The shared step machinery of every executor (lockstep, adg, orca): one scenario's robots in MuJoCo.
+
+:class:`Executor` owns the scene, the sensing (true pose, the fleet's estimate), the tracking controller and
+the actuation delay line, the physics step with its contact scan and safety monitor, the trace record and
+the trace itself; a concrete executor only decides *what* references the robots follow.
+:class:`GridExecutor` adds what the two grid executors share: the closed decision loop of a policy
+(observe, decide, apply the step rules, execute the step) and the plan check before any robot moves.
+
+Time: physics steps of ``sim_dt``; the controller runs every ``control_dt`` (a whole multiple);
+samples are recorded every ``record_dt`` (at the first physics step at or after each sample time).
+Every physics step is scanned for robot-robot and robot-obstacle contacts, and the safety monitor
+(:mod:`..monitor`) measures footprint clearances at every physics step.
+
+A :class:`~..fleet.Fleet` (``fleet=``) makes the robots imperfect while the executor stays unaware: each
+robot runs its own scaled limits and start delays, its servos are weaker or stronger and see its commands
+through a delay line, the wheel-floor friction is its own, and the controller, the cell mapping and the
+settle check see the localisation's estimate (never the true pose) when one is set.  An ideal fleet (or
+none) runs exactly the historical code path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from ...errors import InputError
+from ...frames import cell_to_world, world_to_cell
+from ...observation import BatchObserver
+from ...plan import Plan
+from ...rollout import decision_step, new_decision_state, rollout
+from ...rules import default_max_steps
+from ...scenario import Scenario
+from ...validate import executable_violations
+from ..agv import AgvParams
+from ..control import Gains, body_command, wheel_speeds, yaw_from_quat
+from ..fleet import Fleet, apply_fleet
+from ..localisation import make_estimator
+from ..monitor import Monitor
+from ..motion import Limits
+from ..scene import Scene, build_scene
+from ..trace import ContactEvent, PhysicsTrace
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """Settings of the physical execution (SI units: s, m, rad).
+
+    sim_dt: physics timestep; control_dt: controller period (a whole multiple of sim_dt);
+    record_dt: trace sampling period.  v_max/a_max/jerk_max: straight-move limits (m/s, m/s^2, m/s^3);
+    omega_max/alpha_max/angular_jerk_max: in-place turn limits (rad/s, rad/s^2, rad/s^3).
+    gains: tracking feedback.  settle_position/settle_heading: a robot has settled when its position
+    and heading errors to the step's final pose are below these; step_timeout: longest hold after the
+    reference motion before the next decision anyway.  cell_tolerance: largest distance from a cell
+    centre at which a robot still counts as being on that cell.  max_steps: decision-step limit
+    (None: the grid world's, 256 / 386).  allow_reverse: a robot that must go the way it faces away
+    from drives backwards instead of turning 180 degrees (diff-drive AGVs are bidirectional).
+    check_fit: refuse an AGV too large for the cells (False only to study unsafe footprints).
+    """
+
+    sim_dt: float = 0.005
+    control_dt: float = 0.01
+    record_dt: float = 1.0 / 30.0
+    v_max: float = 0.5
+    a_max: float = 1.0
+    jerk_max: float = 5.0
+    omega_max: float = 1.5
+    alpha_max: float = 3.0
+    angular_jerk_max: float = 15.0
+    gains: Gains = field(default_factory=Gains)
+    settle_position: float = 0.005
+    settle_heading: float = math.radians(1.0)
+    cell_tolerance: float = 0.05
+    step_timeout: float = 2.0
+    max_steps: int | None = None
+    allow_reverse: bool = True
+    check_fit: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("sim_dt", "control_dt", "record_dt", "settle_position", "settle_heading", "cell_tolerance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InputError(f"executor setting {name} must be a positive number, got {v!r}")
+        ratio = self.control_dt / self.sim_dt
+        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+            raise InputError(
+                f"control_dt {self.control_dt:g} s is not a whole multiple of sim_dt {self.sim_dt:g} s "
+                f"(ratio {ratio:.6g})"
+            )
+        if self.step_timeout < 0:
+            raise InputError(f"step_timeout must be >= 0, got {self.step_timeout!r}")
+        if self.max_steps is not None and self.max_steps < 0:
+            raise InputError(f"max_steps must be >= 0, got {self.max_steps!r}")
+        try:
+            self.linear_limits()
+            self.angular_limits()
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control period."""
+        return int(round(self.control_dt / self.sim_dt))
+
+    def linear_limits(self) -> Limits:
+        return Limits(self.v_max, self.a_max, self.jerk_max)
+
+    def angular_limits(self) -> Limits:
+        return Limits(self.omega_max, self.alpha_max, self.angular_jerk_max)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+MONITOR_ARRAYS = ("clearance", "clearance_pair", "obstacle_clearance", "obstacle_robot", "tilt", "slip")
+
+
+class Executor:
+    """Runs one scenario's robots in MuJoCo; every ``run`` call starts from the scenario's start cells.
+
+    Subclasses set ``kind`` (the name the registry lists them by) and implement :meth:`run`; :meth:`reference`
+    is the grid plan a run is compared with (None: the executor has no discrete steps)."""
+
+    #: the name ``--executor`` selects this class by (see :mod:`.registry`)
+    kind = ""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        config: ExecutorConfig | None = None,
+        agv: AgvParams | None = None,
+        fleet: Fleet | None = None,
+    ):
+        self.scenario = scenario
+        self.config = config or ExecutorConfig()
+        cfg = self.config
+        agv = agv or AgvParams()
+        if cfg.v_max > agv.max_speed():
+            raise InputError(f"v_max {cfg.v_max:g} m/s exceeds what the AGV's wheels allow ({agv.max_speed():g} m/s)")
+        self.scene: Scene = build_scene(scenario, agv, sim_dt=cfg.sim_dt, check_fit=cfg.check_fit)
+        self.agv = agv
+        self.model: mujoco.MjModel = self.scene.model
+        self.data: mujoco.MjData = self.scene.data
+        sc = self.scene
+        N = sc.num_robots
+        self._qidx = sc.qpos_adr[:, None] + np.arange(7)  # [N, 7] free-joint qpos (x y z qw qx qy qz)
+        self._act = np.stack([sc.act_left, sc.act_right], axis=1)  # [N, 2]
+        # geoms whose contacts matter: robot chassis boxes (the only robot geoms that touch robots/obstacles)
+        self._watch = np.zeros(self.model.ngeom, dtype=bool)
+        self._watch[sc.body_geom] = True
+        self._N = N
+        self._xml: str | None = None
+        wheel_joint = self.model.actuator_trnid[self._act, 0]  # [N, 2] the hinge each wheel servo drives
+        self._wheel_qadr = self.model.jnt_qposadr[wheel_joint]  # [N, 2] wheel angles (the odometry's encoders)
+        self._wheel_vadr = self.model.jnt_dofadr[wheel_joint]
+        self._vidx = sc.qvel_adr[:, None] + np.arange(6)  # [N, 6]
+        self.monitor = Monitor(
+            scenario, agv.half_length, agv.half_width, agv.wheel_radius, agv.track, 2 * agv.max_speed() * cfg.sim_dt
+        )
+        if fleet is not None and fleet.num_robots != N:
+            raise InputError(f"the fleet has {fleet.num_robots} robots, the scenario {N}")
+        # an ideal fleet is no fleet: the historical code path, bit for bit
+        self.fleet: Fleet | None = None if fleet is None or fleet.is_ideal else fleet
+        if self.fleet is not None:
+            apply_fleet(self.model, sc, self.fleet)
+
+    # ------------------------------------------------------------------ public
+    @property
+    def model_xml(self) -> str:
+        if self._xml is None:
+            self._xml = self.scene.xml
+        return self._xml
+
+    def run(self, *, policy=None, plan: Plan | None = None, seed: int = 0, max_steps: int | None = None,
+            progress: bool = False) -> PhysicsTrace:  # fmt: skip
+        """Execute the scenario (with ``policy`` or ``plan`` where the executor takes one) -> its trace."""
+        raise NotImplementedError
+
+    def reference(self, trace: PhysicsTrace, *, policy=None, plan: Plan | None = None, seed: int = 0) -> Plan | None:
+        """The grid plan the run's cells must equal (None: nothing to compare with)."""
+        return None
+
+    # ------------------------------------------------------------------ setup
+    def video_view(self, trace: PhysicsTrace) -> PhysicsTrace:
+        """The trace as the video should caption it (the trace itself unless the executor has no grid steps)."""
+        return trace
+
+    def _limit(self, max_steps: int | None) -> int:
+        if max_steps is not None:
+            return int(max_steps)
+        if self.config.max_steps is not None:
+            return int(self.config.max_steps)
+        return default_max_steps(self.scenario.shape)
+
+    def _reset(self, progress: bool, total: int) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
+        N = self._N
+        self._yaw = np.zeros(N)  # nominal heading of each robot (the scene places them facing +x)
+        self._failure = ""
+        self._step = 0
+        self._physics_wall = 0.0  # s spent inside mj_step (the rest is control, sensing, logging)
+        self._wall0 = time.perf_counter()
+        self._next_record = 0.0
+        self._rec = {k: [] for k in ("time", "step", "pose", "ref_pose", "qpos", "track_error", *MONITOR_ARRAYS)}
+        self._step_start: list[float] = []
+        self._settle: list[float] = []
+        self._events: list[ContactEvent] = []
+        self._active: dict[tuple, dict] = {}
+        xy = cell_to_world(self.scenario.starts, self.scenario.shape, self.scenario.cell_size)
+        self._ref_now = np.concatenate([xy, self._yaw[:, None]], axis=1)  # [N, 3]
+        self.monitor.reset()
+        self.monitor.physics_step(self._pose())
+        fl = self.fleet
+        self._estimator = make_estimator(fl, self._pose(), self.agv, self.scenario)
+        self._events_rng = fl.rng("events") if fl is not None else None
+        self._pauses = 0  # random pauses that happened (fleet pause_probability)
+        if fl is not None:
+            lag = np.rint(fl.latency / self.config.control_dt).astype(np.int64)  # [N] control periods
+            self._lag = lag
+            self._delay_line = np.zeros((int(lag.max()) + 1, N, 2))  # ring buffer of wheel commands
+            self._tick = 0
+        self._check_contacts()  # robots placed overlapping touch before the first physics step
+        self._record()
+        self._bar = None
+        if progress:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, unit="step", desc=f"physics {self.scenario.name}", leave=False)
+
+    # ------------------------------------------------------------------ sensing
+    def _pose(self) -> np.ndarray:
+        """Measured poses float[N, 3] (x, y, yaw)."""
+        q = self.data.qpos[self._qidx]  # [N, 7]
+        return np.concatenate([q[:, :2], yaw_from_quat(q[:, 3:7])[:, None]], axis=1)
+
+    def _sensed(self) -> np.ndarray:
+        """The poses the controller believes float[N, 3]: the estimator's, or the true ones without one."""
+        return self._pose() if self._estimator is None else self._estimator.pose
+
+    def _step_done(self) -> None:
+        """A decision step (lockstep, adg policy mode) or a nominal cell-move period (orca) ended: count it."""
+        self._step += 1
+        if self._bar is not None:
+            self._bar.update(1)
+            self._bar.set_postfix(sim=f"{self.data.time:.1f}s", refresh=False)
+
+    def _track(self, ref: np.ndarray, vel: np.ndarray) -> None:
+        """Follow references float[J, N, 3] / velocities float[J, N, 2] sampled every sim_dt."""
+        sub = self.config.substeps
+        steps = ref.shape[0] - 1
+        pad = (-steps) % sub  # hold the final (rest) sample to finish the last control period
+        if pad:
+            ref = np.concatenate([ref, np.repeat(ref[-1:], pad, axis=0)])
+            vel = np.concatenate([vel, np.zeros((pad,) + vel.shape[1:])])
+        for j in range(0, ref.shape[0] - 1, sub):
+            self._command(ref[j], vel[j])
+            for s in range(1, sub + 1):
+                self._physics_step(ref[j + s])
+
+    def _command(self, ref: np.ndarray, vel: np.ndarray) -> None:
+        """One control period: sense (estimator), monitor tilt / slip, command the wheels (through the delay line)."""
+        agv, d = self.agv, self.data
+        if self._estimator is not None:
+            self._estimator.update(self._pose(), d.qpos[self._wheel_qadr])
+        self.monitor.control_step(d.qpos[self._qidx], d.qvel[self._vidx], d.qvel[self._wheel_vadr])
+        cmd = body_command(self._sensed(), ref, vel, self.config.gains)  # [N, 2]
+        self._drive(wheel_speeds(cmd, agv.wheel_radius, agv.track, agv.max_wheel_speed))
+
+    def _drive(self, wheels: np.ndarray) -> None:
+        """Wheel speed commands float[N, 2] to the servos, through the fleet's actuation delay line when it has one."""
+        if self.fleet is not None:
+            # actuation latency: robot i's servos get the command issued lag[i] control periods ago
+            line = self._delay_line
+            L = len(line)
+            line[self._tick % L] = wheels
+            wheels = line[(self._tick - self._lag) % L, np.arange(self._N)]
+            self._tick += 1
+        self.data.ctrl[self._act] = wheels
+
+    def _physics_step(self, ref_now: np.ndarray) -> None:
+        m, d = self.model, self.data
+        t0 = time.perf_counter()
+        mujoco.mj_step(m, d)
+        self._physics_wall += time.perf_counter() - t0
+        self.monitor.physics_step(self._pose())
+        self._check_contacts()
+        if d.time >= self._next_record - 1e-9:
+            self._ref_now = ref_now
+            self._record()
+
+    # ------------------------------------------------------------------ logging
+    def _record(self) -> None:
+        d, r = self.data, self._rec
+        pose = self._pose()
+        r["time"].append(float(d.time))
+        r["step"].append(self._step)
+        r["pose"].append(pose)
+        r["ref_pose"].append(self._ref_now.copy())
+        r["qpos"].append(d.qpos.copy())
+        r["track_error"].append(np.linalg.norm(pose[:, :2] - self._ref_now[:, :2], axis=1))
+        self.monitor.physics_step(pose, exact=True)
+        m = self.monitor.take()  # extremes over every physics step since the previous sample
+        r["clearance"].append(m["clearance"])
+        r["clearance_pair"].append(m["pair"])
+        r["obstacle_clearance"].append(m["obstacle"])
+        r["obstacle_robot"].append(m["obstacle_robot"])
+        r["tilt"].append(m["tilt"])
+        r["slip"].append(m["slip"])
+        self._next_record += self.config.record_dt
+
+    def _check_contacts(self) -> None:
+        d = self.data
+        # fast path: no chassis box in any contact (wheels/casters on the floor only)
+        if d.ncon and self._watch[d.contact.geom].any():
+            self._scan_contacts()
+        elif self._active:
+            self._close_contacts(set())
+
+    def _scan_contacts(self) -> None:
+        sc, d = self.scene, self.data
+        n = d.ncon
+        con = d.contact
+        geom = np.asarray(con.geom[:n])
+        dist = np.asarray(con.dist[:n])
+        pos = np.asarray(con.pos[:n])
+        ra, rb = sc.geom_robot[geom[:, 0]], sc.geom_robot[geom[:, 1]]
+        oa, ob = sc.geom_rect[geom[:, 0]], sc.geom_rect[geom[:, 1]]
+        not_floor = (geom[:, 0] != sc.floor_geom) & (geom[:, 1] != sc.floor_geom)
+        rr = (ra >= 0) & (rb >= 0) & (ra != rb) & not_floor
+        ro = (((ra >= 0) & (ob >= 0)) | ((rb >= 0) & (oa >= 0))) & not_floor
+        seen: set[tuple] = set()
+        for k in np.flatnonzero(rr | ro):
+            if rr[k]:
+                i, j = sorted((int(ra[k]), int(rb[k])))
+                key = ("robot-robot", i, j)
+            else:
+                i, g = (int(ra[k]), int(geom[k, 1])) if ra[k] >= 0 else (int(rb[k]), int(geom[k, 0]))
+                key = ("robot-obstacle", i, g)
+            depth = max(0.0, -float(dist[k]))
+            seen.add(key)
+            ev = self._active.get(key)
+            if ev is None:
+                if key[0] == "robot-robot":
+                    other = sc.robot_body_name(key[2])
+                else:
+                    r_, c_ = sc.obstacle_cell(key[2], pos[k])
+                    other = f"obstacle({r_},{c_})"
+                ev = {
+                    "time": float(d.time),
+                    "step": self._step,
+                    "kind": key[0],
+                    "body_a": sc.robot_body_name(key[1]),
+                    "body_b": other,
+                    "depth": -1.0,
+                    "position": (0.0, 0.0, 0.0),
+                }
+                self._active[key] = ev
+            if depth > ev["depth"]:
+                ev["depth"] = depth
+                ev["position"] = tuple(float(v) for v in pos[k])
+            ev["last"] = float(d.time)
+        self._close_contacts(seen)
+
+    def _close_contacts(self, keep: set) -> None:
+        for key in [k for k in self._active if k not in keep]:
+            ev = self._active.pop(key)
+            last = ev.pop("last")
+            self._events.append(ContactEvent(**ev, duration=last - ev["time"] + self.config.sim_dt))
+
+    def _finish(self, plan: Plan, mode: str, info: dict) -> PhysicsTrace:
+        self._close_contacts(set())
+        if self._bar is not None:
+            self._bar.close()
+        r = self._rec
+        sc = self.scenario
+        N = self._N
+        unsettled = [t for t, s in enumerate(self._settle) if s >= self.config.step_timeout - 1e-9]
+        info = {
+            **info,
+            "config": self.config.to_dict(),
+            "agv": self.agv.xml,
+            "agv_footprint": [self.agv.half_length, self.agv.half_width],
+            "unsettled_steps": unsettled,
+            "sim_time": float(self.data.time),
+            "wall_s": time.perf_counter() - self._wall0,
+            "physics_wall_s": self._physics_wall,
+            "executor": self.kind,
+            "fleet": None if self.fleet is None else self.fleet.to_dict(),
+            "pauses": self._pauses,
+        }
+        success = not self._failure and bool(np.all(plan.positions[-1] == sc.goals))
+        return PhysicsTrace(
+            scenario=sc,
+            robot_names=self.scene.robot_names,
+            sim_dt=self.config.sim_dt,
+            control_dt=self.config.control_dt,
+            record_dt=self.config.record_dt,
+            time=np.array(r["time"]),
+            step=np.array(r["step"], dtype=np.int64),
+            pose=np.array(r["pose"]).reshape(-1, N, 3),
+            ref_pose=np.array(r["ref_pose"]).reshape(-1, N, 3),
+            qpos=np.array(r["qpos"]).reshape(-1, self.model.nq),
+            clearance=np.array(r["clearance"]),
+            clearance_pair=np.array(r["clearance_pair"], dtype=np.int64).reshape(-1, 2),
+            obstacle_clearance=np.array(r["obstacle_clearance"]),
+            obstacle_robot=np.array(r["obstacle_robot"], dtype=np.int64),
+            tilt=np.array(r["tilt"]),
+            slip=np.array(r["slip"]),
+            track_error=np.array(r["track_error"]).reshape(-1, N),
+            contacts=tuple(sorted(self._events, key=lambda e: (e.time, e.body_a, e.body_b))),
+            plan=plan,
+            step_start=np.array(self._step_start),
+            settle_time=np.array(self._settle),
+            success=success,
+            model_xml=self.model_xml,
+            failure=self._failure,
+            mode=mode,
+            info=info,
+        )
+
+
+class GridExecutor(Executor):
+    """An executor of grid decisions: a plan's steps or a policy's closed-loop decisions (lockstep, adg).
+
+    A subclass implements ``run_plan(plan, progress)`` and ``_execute_step(cells, target)`` (one decision
+    step's motion); the policy loop, the plan check and the cell mapping are here."""
+
+    def run(self, *, policy=None, plan: Plan | None = None, seed: int = 0, max_steps: int | None = None,
+            progress: bool = False) -> PhysicsTrace:  # fmt: skip
+        if (policy is None) == (plan is None):
+            raise ValueError("pass exactly one of policy and plan")
+        if policy is not None:
+            return self.run_policy(policy, seed=seed, max_steps=max_steps, progress=progress)
+        return self.run_plan(plan, progress=progress)
+
+    def reference(self, trace: PhysicsTrace, *, policy=None, plan: Plan | None = None, seed: int = 0) -> Plan | None:
+        """The plan itself (plan mode) or the pure grid rollout of the same policy, seed and step limit."""
+        if policy is None:
+            return plan
+        return grid_reference(self.scenario, policy, seed, trace.info["max_steps"])
+
+    def run_policy(self, policy, seed: int = 0, max_steps: int | None = None, progress: bool = False) -> PhysicsTrace:
+        """Closed loop with a PolicyLike (``border``, ``act(obs, rng)``); rng = np.random.default_rng(seed)."""
+        sc = self.scenario
+        limit = self._limit(max_steps)
+        rng = np.random.default_rng(seed)
+        observer = BatchObserver(getattr(policy, "border", "wall"))
+        observer.reset(sc.obstacles[None], sc.goals[None])
+        self._reset(progress, limit)
+        cells = self._localise()
+        prev = np.zeros(self._N, dtype=np.int64)
+        history, actions = [cells], []
+        done = bool(np.all(cells == sc.goals))
+        state = new_decision_state(policy, 1, self._N)  # the collision shield's priorities (None without one)
+        while not done and len(actions) < limit and not self._failure:
+            a, res = decision_step(
+                policy, observer, sc.obstacles[None], cells[None], prev[None], sc.goals[None], rng, state
+            )
+            a, target = a[0], res.positions[0]
+            self._execute_step(cells, target)
+            cells = self._localise()
+            history.append(cells)
+            actions.append(a)
+            prev = a
+            done = bool(np.all(cells == sc.goals))
+        plan = Plan(np.array(history), np.array(actions, dtype=np.int64).reshape(-1, self._N), type(policy).__name__)
+        info = {"seed": int(seed), "max_steps": int(limit), "policy": type(policy).__name__}
+        return self._finish(plan, "policy", info)
+
+    def run_plan(self, plan: Plan, progress: bool = False) -> PhysicsTrace:
+        raise NotImplementedError
+
+    def _execute_step(self, cells: np.ndarray, target: np.ndarray) -> None:
+        """Move every robot from ``cells`` to ``target`` (int[N, 2]): one decision step."""
+        raise NotImplementedError
+
+    def _check_plan(self, plan: Plan) -> None:
+        """Refuse what robots cannot even try (wrong start, a jump, off the map); conflicts are driven literally."""
+        bad = executable_violations(self.scenario, plan)
+        if bad:
+            raise InputError(f"plan: {bad[0].message}")
+
+    def _localise(self) -> np.ndarray:
+        """Cells int[N, 2] of the robots; sets the failure when one is off its cell centre."""
+        sc = self.scenario
+        cells, err = world_to_cell(self._sensed()[:, :2], sc.shape, sc.cell_size)
+        bad = np.flatnonzero(err > self.config.cell_tolerance)
+        if len(bad) and not self._failure:
+            i = int(bad[0])
+            self._failure = (
+                f"decision step {self._step}: robot {i} is {err[i]:.3f} m from the centre of cell "
+                f"{tuple(cells[i].tolist())} (tolerance {self.config.cell_tolerance:g} m)"
+            )
+        return cells
+
+
+def grid_reference(scenario: Scenario, policy, seed: int, max_steps: int) -> Plan:
+    """The pure grid rollout of ``policy`` with the run's seed and step limit: what a policy run must equal."""
+    return rollout(scenario, policy, int(max_steps), np.random.default_rng(int(seed)))[0]
+
+
+def _scaled(lim: Limits, k: float) -> Limits:
+    """Limits of a robot whose drive is ``k`` times as capable (speed, acceleration and jerk alike)."""
+    return lim if k == 1.0 else Limits(lim.velocity * k, lim.acceleration * k, lim.jerk * k)
