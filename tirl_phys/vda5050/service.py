@@ -138,6 +138,7 @@ def run_twin(scenario, out, address: BrokerAddress | None, twin: TwinConfig, *, 
             }
             for s, lg in zip(ex.serials, ex.logic)
         },  # fmt: skip
+        "brakes": ex.brakes,
         "verdict": run.audit.grade,
         "success": bool(run.trace.success),
     }

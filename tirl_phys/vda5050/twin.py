@@ -198,6 +198,7 @@ class TwinExecutor(Executor):
         self._last_vis = -np.inf
         self._since_code = np.zeros(N)
         self._prev_est = self._sensed()[:, :2].copy()
+        self.brakes: list[dict] = []  # every cancel / pause: where, how fast, the braking distance the limits allow
 
     def serve(self, stop=None, progress=None) -> None:
         """Run until interrupted (KeyboardInterrupt / ``stop`` set), the wall ``time_limit``, or with
@@ -350,13 +351,18 @@ class TwinExecutor(Executor):
     def _brake(self, i: int) -> None:
         """Stop robot ``i`` as soon as its limits allow: a move becomes a ruckig brake; a turn ends first."""
         m = self._motion[i]
+        event = {"time": float(self.data.time), "robot": self.serials[i], "phase": PHASES[self._phase[i]],
+                 "pose": self._sensed()[i].tolist(), "speed": 0.0, "braking_distance": 0.0}  # fmt: skip
+        self.brakes.append(event)
         if self._phase[i] != MOVE or m is None:
             return
         j = (self._period - m.t0) * self.config.substeps
         j = min(j, len(m.pos) - 1)
         s, v, acc = float(m.pos[j]), float(m.vel[j]), float(m.acc[j])
         pos, vel, ac = ruckig_from(s, v, acc, None, self._lin[i], self.config.sim_dt)
+        event.update(speed=v, acceleration=acc, braking_distance=float(pos[-1] - s))
         if m.target is not None and pos[-1] >= m.target:
+            event["braking_distance"] = float(m.target - s)
             return  # the run's own end comes first: it already stops there
         self._motion[i] = _Motion("brake", m.origin, m.u, m.sign, m.yaw, pos, vel, ac, self._period, m.through)
         self._phase[i] = BRAKE
@@ -473,6 +479,8 @@ class TwinExecutor(Executor):
                     xy = m.origin + m.u * m.pos[-1]
                     self._hold[i] = (xy[0], xy[1], m.yaw)
                     self._settle_node[i] = m.through[-1] if (ph == MOVE and m.through) else None
+                    if ph == BRAKE:
+                        self._stopped(i, xy)
                     self._motion[i] = None
                     self._phase[i] = SETTLE
                     self._settle_t0[i] = now
@@ -502,6 +510,14 @@ class TwinExecutor(Executor):
             due = float(self.data.time) + cfg.sim_dt >= self._next_record - 1e-9
             self._physics_step(self._refs(s)[0] if due else ref_now)
         self._period += 1
+
+    def _stopped(self, i: int, xy) -> None:
+        """A brake ended: the last brake event of robot ``i`` gets where it stopped."""
+        for ev in reversed(self.brakes):
+            if ev["robot"] == self.serials[i]:
+                ev["stop"] = [float(xy[0]), float(xy[1])]
+                ev["stop_time"] = float(self.data.time)
+                break
 
     def _refs(self, offset: int) -> tuple[np.ndarray, np.ndarray]:
         ref, vel = self._hold.copy(), np.zeros((self._N, 2))
@@ -641,6 +657,7 @@ class TwinExecutor(Executor):
                 "stats": dict(self.stats),
                 "traversed": {s: [[q, n] for q, n in lg.traversed] for s, lg in zip(self.serials, self.logic)},
                 "errors": {s: lg.errors for s, lg in zip(self.serials, self.logic)},
+                "brakes": self.brakes,
             },
             **(info or {}),
         }
