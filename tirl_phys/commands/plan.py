@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from ..benchmarks.specs import SCENARIO_HELP, resolve_scenario
 from ..experts.solver import solver_choices
-from ..scenario import Scenario
 
 NAME = "plan"
 HELP = (
@@ -13,7 +13,7 @@ HELP = (
 
 
 def add_arguments(p) -> None:
-    p.add_argument("scenario", help="scenario file (.json, .scen, benchmark .npz#K)")
+    p.add_argument("scenario", help=SCENARIO_HELP)
     p.add_argument("--solver", choices=solver_choices(), default="odrmstar")
     p.add_argument("--epsilon", type=float, default=10.0, help="ODrM* heuristic inflation, >= 1 (default 10)")
     p.add_argument("--time-limit", type=float, default=10.0, help="wall-clock seconds before giving up (default 10)")
@@ -32,7 +32,7 @@ def run(args) -> int:
     from ..experts import solve_detailed
     from ..judge import validate
 
-    sc = Scenario.load(args.scenario, agents=args.agents)
+    sc = resolve_scenario(args.scenario, agents=args.agents)
     res = solve_detailed(
         sc,
         solver=args.solver,

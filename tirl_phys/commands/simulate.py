@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import sys
 
+from ..benchmarks.specs import SCENARIO_HELP, resolve_scenario
 from ..experts.solver import EXECUTOR_ALIASES, PLANNERS, solver_choices
 from ._options import (
     add_fleet_options,
@@ -33,7 +34,7 @@ SOLVERS = solver_choices(baselines=True, executors=True)
 
 
 def add_arguments(p) -> None:
-    p.add_argument("scenario", help="scenario file (.json, .scen, benchmark .npz#K)")
+    p.add_argument("scenario", help=SCENARIO_HELP)
     src = p.add_mutually_exclusive_group()  # none with --executor orca (it finds its own paths)
     src.add_argument("--policy", metavar="CKPT", help="policy checkpoint (tirl_phys.policy.load)")
     src.add_argument(
@@ -84,7 +85,7 @@ def run(args) -> int:
     from ..scenario import Scenario
 
     size, speed = video_options(args)
-    sc = Scenario.load(args.scenario)
+    sc = resolve_scenario(args.scenario)
     if args.cell_size is not None:
         sc = Scenario(sc.obstacles, sc.starts, sc.goals, args.cell_size, sc.name)
     if args.max_steps is not None and args.max_steps < 0:

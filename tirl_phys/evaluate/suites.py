@@ -28,6 +28,7 @@ from pathlib import Path
 from ..benchmarks import AGENTS as DHC_AGENTS
 from ..benchmarks import SIZES as DHC_SIZES
 from ..benchmarks import load_dhc
+from ..benchmarks.specs import int_list, parse_generated
 from ..errors import InputError, ScenarioError
 from ..rules import default_max_steps
 from ..scenario import Scenario
@@ -81,19 +82,9 @@ class Suite:
         return sum(len(s.cases) for s in self.settings)
 
 
-def _ints(text: str, what: str) -> tuple[int, ...]:
-    try:
-        vals = tuple(int(v) for v in str(text).split(",") if v.strip())
-    except ValueError:
-        raise InputError(f"{what} must be comma-separated integers, got {text!r}") from None
-    if not vals or any(v <= 0 for v in vals):
-        raise InputError(f"{what} must be positive integers, got {text!r}")
-    return vals
-
-
 def parse_ints(text: str | None, what: str) -> tuple[int, ...] | None:
     """'4,8,16' -> (4, 8, 16); None stays None."""
-    return None if text is None else _ints(text, what)
+    return None if text is None else int_list(text, what)
 
 
 def _finish(name: str, settings: list[Setting], cases: int | None) -> Suite:
@@ -153,63 +144,26 @@ def movingai_suite(directory: str | Path, sizes=None, agents=None, cases: int | 
 
 
 def random_suite_spec(spec: str, sizes=None, agents=None, cases: int | None = None) -> Suite:
-    from ..generate import random_suite
-
-    parts = spec.split(":")
-    if len(parts) != 5:
-        raise InputError(f"random suite must be random:SIZE:AGENTS:DENSITY:SEED, got {spec!r}")
-    _, size_s, agents_s, density_s, seed_s = parts
-    side = _ints(size_s, "random suite SIZE")
-    teams = _ints(agents_s, "random suite AGENTS")
-    try:
-        density, seed = float(density_s), int(seed_s)
-    except ValueError:
-        raise InputError(f"random suite DENSITY must be a number and SEED an integer, got {spec!r}") from None
-    if not 0.0 <= density < 1.0:
-        raise InputError(f"random suite DENSITY must lie in [0, 1), got {density}")
-    side = tuple(s for s in side if not sizes or s in sizes)
-    teams = tuple(n for n in teams if not agents or n in agents)
-    count = RANDOM_CASES if cases is None else cases
-    settings = []
-    for s in side:
-        for n in teams:
-            scs = random_suite(seed, s, n, density, count)
-            settings.append(Setting((s, s), n, tuple(scs), tuple(range(len(scs)))))
-    return _finish(spec, settings, None)
+    return _generated_suite(spec, sizes, agents, RANDOM_CASES if cases is None else cases)
 
 
 def family_suite_spec(spec: str, sizes=None, agents=None, cases: int | None = None) -> Suite:
     """``maze:SIZE:AGENTS:SEED`` or ``warehouse:SIZE:AGENTS:SEED``."""
-    from ..benchmarks.families import family_suite, warehouse_min_side
+    return _generated_suite(spec, sizes, agents, FAMILY_CASES if cases is None else cases)
 
-    parts = spec.split(":")
-    family = parts[0]
-    if len(parts) != 4:
-        raise InputError(f"{family} suite must be {family}:SIZE:AGENTS:SEED, got {spec!r}")
-    _, size_s, agents_s, seed_s = parts
-    side = _ints(size_s, f"{family} suite SIZE")
-    teams = _ints(agents_s, f"{family} suite AGENTS")
-    try:
-        seed = int(seed_s)
-    except ValueError:
-        raise InputError(f"{family} suite SEED must be an integer, got {spec!r}") from None
-    for s in side:
-        if family == "maze" and (s < 5 or s % 2 == 0):
-            raise InputError(f"maze suite SIZE must be odd and >= 5 (cells on the odd coordinates), got {s}")
-        if family == "warehouse" and s < warehouse_min_side():
-            raise InputError(f"warehouse suite SIZE must be >= {warehouse_min_side()}, got {s}")
-    side = tuple(s for s in side if not sizes or s in sizes)
-    teams = tuple(n for n in teams if not agents or n in agents)
-    count = FAMILY_CASES if cases is None else cases
+
+def _generated_suite(spec: str, sizes, agents, count: int) -> Suite:
+    """The settings of a generated spec (:mod:`tirl_phys.benchmarks.specs`), ``count`` cases each."""
+    g = parse_generated(spec)
     if count <= 0:
         raise InputError(f"--cases must be positive, got {count}")
     settings = []
-    for s in side:
-        for n in teams:
+    for s in (s for s in g.sizes if not sizes or s in sizes):
+        for n in (n for n in g.agents if not agents or n in agents):
             try:
-                scs = family_suite(family, seed, s, n, count)
+                scs = g.cases(s, n, count)
             except ScenarioError as exc:  # more agents than the map holds
-                raise InputError(f"{spec}: {family} {s}x{s} with {n} agents: {exc}") from None
+                raise InputError(f"{spec}: {g.family} {s}x{s} with {n} agents: {exc}") from None
             settings.append(Setting((s, s), n, tuple(scs), tuple(range(len(scs)))))
     return _finish(spec, settings, None)
 
