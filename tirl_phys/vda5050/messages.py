@@ -186,14 +186,15 @@ def _position_v2(p: dict) -> dict:
 def outgoing(message: dict, name: str, version: str) -> dict:
     """The wire form (``version``) of a canonical message of topic ``name`` (the factsheet is built per version)."""
     check_version(version)
-    m = copy.deepcopy(message)
-    m["version"] = version
-    if version == "2.1.0":
+    if version == "2.1.0":  # the canonical layout: only the extra 3.0.0 fields go (a shallow copy is enough)
+        m = {**message, "version": version}
         if name == "state":
             m["actionStates"] = m.get("actionStates", []) + m.pop("instantActionStates", [])
         if name == "visualization":
             m.pop("referenceStateHeaderId", None)
         return m
+    m = copy.deepcopy(message)
+    m["version"] = version
     m = _renamed(m, _RENAME_V3)
     if name in ("state", "visualization") and "agvPosition" in m:
         m["mobileRobotPosition"] = _position_v3(m.pop("agvPosition"))
@@ -220,10 +221,9 @@ def outgoing(message: dict, name: str, version: str) -> dict:
 def incoming(message: dict, name: str, version: str) -> dict:
     """The canonical form of a validated message of ``version`` (inverse of :func:`outgoing`)."""
     check_version(version)
-    m = copy.deepcopy(message)
     if version == "2.1.0":
-        return m
-    m = _renamed(m, _RENAME_V2)
+        return message  # already canonical (a freshly parsed message: nobody else holds it)
+    m = _renamed(copy.deepcopy(message), _RENAME_V2)
     if name in ("state", "visualization") and "mobileRobotPosition" in m:
         m["agvPosition"] = _position_v2(m.pop("mobileRobotPosition"))
     if name == "state":

@@ -1,5 +1,8 @@
 """Validation of VDA 5050 messages against the shipped JSON schemas (draft 2020-12), both directions.
 
+Two validators of the same schema: jsonschema-rs (compiled in Rust, ~100 us for an order where the reference
+``jsonschema`` takes tens of ms: 64 vehicles publish hundreds of messages a second, each checked on both sides)
+says whether a message is valid; for one that is not, ``jsonschema`` finds the most relevant failure and its path.
 ``check(message, topic, version, vehicle)`` raises :class:`MessageError` (an :class:`~tirl_phys.errors.InputError`,
 so the CLI prints one line and exits 2) naming the topic, the field at fault (a JSON path such as
 ``nodes[2].nodePosition.x``) and the vehicle; ``problems(...)`` lists every failure instead.
@@ -11,6 +14,7 @@ import functools
 import json
 from pathlib import Path
 
+import jsonschema_rs
 from jsonschema import Draft202012Validator
 from jsonschema.exceptions import ValidationError, best_match
 
@@ -34,6 +38,13 @@ def check_version(version: str) -> str:
     if version not in VERSIONS:
         raise InputError(f"--vda-version: unknown VDA 5050 version {version!r} (shipped: {', '.join(VERSIONS)})")
     return version
+
+
+@functools.cache
+def fast_validator(version: str, topic: str):
+    """The jsonschema-rs validator of one topic's schema (cached): ``is_valid(message)``."""
+    validator(version, topic)  # the same checks of version and topic, and the schema itself
+    return jsonschema_rs.validator_for(json.loads((SCHEMA_DIR / version / f"{topic}.schema").read_text("utf-8")))
 
 
 @functools.cache
@@ -70,6 +81,8 @@ def check(message, topic: str, version: str, vehicle: str) -> dict:
     """``message`` itself when it validates; otherwise :class:`MessageError` for its most relevant failure."""
     if not isinstance(message, dict):
         raise MessageError(topic, "(message)", vehicle, f"expected a JSON object, got {type(message).__name__}")
+    if fast_validator(version, topic).is_valid(message):
+        return message
     err = best_match(validator(version, topic).iter_errors(message))
     if err is not None:
         raise MessageError(topic, field_path(err), vehicle, err.message)

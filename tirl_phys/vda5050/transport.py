@@ -95,8 +95,17 @@ class Endpoint:
             sock.close()
 
 
+def _is_json_object(text: str) -> bool:
+    try:
+        return isinstance(json.loads(text), dict)
+    except ValueError:
+        return False
+
+
 class TrafficLog:
-    """Every message a side sent or received, one JSON line each: {t, dir, topic, payload, valid}."""
+    """Every message a side sent or received, one JSON line each: {t, dir, topic, payload}; ``payload`` is the
+    message itself (written as it went over the wire, not re-encoded) or, for bytes that are no JSON, a string
+    with ``"raw": true``."""
 
     def __init__(self, path: str | Path | None):
         self.path = Path(path) if path is not None else None
@@ -107,13 +116,17 @@ class TrafficLog:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._f = open(self.path, "w", encoding="utf-8")  # noqa: SIM115 (closed in close)
 
-    def add(self, direction: str, topic: str, payload: bytes, t: float, valid: bool = True) -> None:
+    def add(self, direction: str, topic: str, payload: bytes, t: float) -> None:
         with self._lock:
             self.count += 1
-            if self._f is not None:
-                rec = {"t": round(t, 6), "dir": direction, "topic": topic, "valid": valid,
-                       "payload": payload.decode("utf-8", errors="replace")}  # fmt: skip
-                self._f.write(json.dumps(rec, separators=(",", ":")) + "\n")
+            if self._f is None:
+                return
+            head = f'{{"t":{t:.6f},"dir":"{direction}","topic":{json.dumps(topic)},'
+            text = payload.decode("utf-8", errors="replace")
+            if direction == "out" or _is_json_object(text):
+                self._f.write(f'{head}"payload":{text}}}\n')
+            else:
+                self._f.write(f'{head}"raw":true,"payload":{json.dumps(text)}}}\n')
 
     def close(self) -> None:
         with self._lock:
@@ -129,8 +142,9 @@ def validate_traffic(path: str | Path, version: str) -> tuple[int, list[str]]:
         rec = json.loads(line)
         n += 1
         _, serial, name = split_topic(rec["topic"])
+        payload = rec["payload"]
         try:
-            parse(rec["payload"], name, version, serial)
+            parse(payload if rec.get("raw") else json.dumps(payload), name, version, serial)
         except MessageError as exc:
             bad.append(f"{rec['dir']} {rec['topic']}: {exc}")
     return n, bad

@@ -38,7 +38,7 @@ from ..plan import Plan
 from ..rules import action_between
 from .factsheet import factsheet
 from .messages import DEFAULT_MANUFACTURER, Headers, incoming, outgoing, parameters, topic
-from .schema import MessageError, check, check_version, parse, validator
+from .schema import MessageError, check, check_version, fast_validator, parse
 from .vehicle import OrderRejected, VehicleLogic, error
 
 IDLE, TURN, MOVE, BRAKE, SETTLE = range(5)
@@ -109,13 +109,14 @@ def _scaled(lim: Limits, k: float) -> Limits:
 class _Motion:
     """One robot's current motion: along a line (move / brake) or a turn in place, sampled every physics step."""
 
-    __slots__ = ("kind", "origin", "u", "sign", "yaw", "pos", "vel", "acc", "t0", "through", "target")
+    __slots__ = ("kind", "origin", "u", "sign", "yaw", "pos", "vel", "acc", "t0", "through", "target", "revision")
 
     def __init__(self, kind, origin, u, sign, yaw, pos, vel, acc, t0, through=(), target=None):
         self.kind, self.origin, self.u, self.sign, self.yaw = kind, origin, u, sign, yaw
         self.pos, self.vel, self.acc, self.t0 = pos, vel, acc, t0
         self.through = list(through)  # RouteNodes still to pass on this run (the last is the target)
         self.target = target  # s of the run's end (None: a brake)
+        self.revision = -1  # the vehicle's order revision this run was last extended for
 
     def sample(self, j: int):
         j = min(j, len(self.pos) - 1)
@@ -149,7 +150,7 @@ class TwinExecutor(Executor):
         self._lin = [_scaled(cfg.linear_limits(), float(k)) for k in scale]
         self._ang = [_scaled(cfg.angular_limits(), float(k)) for k in scale]
         for name in ("order", "instantActions", "state", "visualization", "connection", "factsheet"):
-            validator(self.twin.version, name)  # compile the schemas now, not inside the first period
+            fast_validator(self.twin.version, name)  # compile the schemas now, not inside the first period
         self.stats = {"orders": 0, "orders_rejected": 0, "order_updates": 0, "instant_actions": 0,
                       "invalid_in": 0, "sent": 0, "max_lag_s": 0.0}  # fmt: skip
 
@@ -198,6 +199,7 @@ class TwinExecutor(Executor):
         self._last_vis = -np.inf
         self._since_code = np.zeros(N)
         self._prev_est = self._sensed()[:, :2].copy()
+        self._est = self._sensed().copy()
         self.brakes: list[dict] = []  # every cancel / pause: where, how fast, the braking distance the limits allow
 
     def serve(self, stop=None, progress=None) -> None:
@@ -403,7 +405,9 @@ class TwinExecutor(Executor):
             self._phase[i] = TURN
             return True
         total = float(np.hypot(*(end - here)))
-        pos, vel, acc = ruckig_from(0.0, 0.0, 0.0, total, self._lin[i], self.config.sim_dt)
+        lim = self._lin[i]
+        p = profile(round(total, 9), lim, min_duration(round(total, 9), lim), self.config.sim_dt)  # cached per length
+        pos, vel, acc = p.pos, p.vel, p.acc
         self._motion[i] = _Motion("move", here.copy(), u, sign, float(self._yaw[i]), pos, vel, acc, self._period,
                                   run, total)  # fmt: skip
         self._phase[i] = MOVE
@@ -421,8 +425,9 @@ class TwinExecutor(Executor):
     def _extend(self, i: int) -> None:
         """A move whose order got further nodes on its line: replan from the current state to the new end."""
         m, lg = self._motion[i], self.logic[i]
-        if lg.paused or lg.cancelling:
+        if lg.paused or lg.cancelling or m.revision == lg.revision:
             return
+        m.revision = lg.revision  # looked at once per order (update): nothing new can appear in between
         route = lg.route()
         if not m.through or not route:
             return
@@ -441,11 +446,12 @@ class TwinExecutor(Executor):
                                     self.config.sim_dt)  # fmt: skip
         self._motion[i] = _Motion("move", m.origin, m.u, m.sign, m.yaw, pos, vel, acc, self._period,
                                   m.through + new, target)  # fmt: skip
+        self._motion[i].revision = lg.revision
 
     def _control_period(self) -> None:
         cfg = self.config
         sub = cfg.substeps
-        est = self._sensed()
+        est = self._est = self._sensed().copy()  # this period's estimates (the messages report them)
         now = float(self.data.time)
         for i in range(self._N):
             lg = self.logic[i]
@@ -574,12 +580,12 @@ class TwinExecutor(Executor):
     # ------------------------------------------------------------------ outgoing
     def _velocity(self, i: int) -> dict:
         qv = self.data.qvel[self._vidx[i]]
-        yaw = self._pose()[i, 2]
+        yaw = float(self._est[i, 2])
         c, s = math.cos(yaw), math.sin(yaw)
         return {"vx": float(c * qv[0] + s * qv[1]), "vy": float(-s * qv[0] + c * qv[1]), "omega": float(qv[5])}
 
     def _position(self, i: int) -> dict:
-        e = self._sensed()[i]
+        e = self._est[i]
         return {"x": float(e[0]), "y": float(e[1]), "theta": float(wrap_angle(e[2])), "mapId": self.map_id,
                 "positionInitialized": True, "localizationScore": self.localization_score(i)}  # fmt: skip
 

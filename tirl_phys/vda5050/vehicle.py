@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..frames import world_to_cell
 from ..scenario import Scenario
 
 #: node / edge actions the simulated vehicle performs (both finish when the robot has traversed the node)
@@ -79,6 +78,7 @@ class VehicleLogic:
         self.cancelled = False  # the order was cancelled: a further cancelOrder finds no order
         self.traversed: list[tuple[int, str]] = []  # (sequenceId, nodeId) in the order they were passed
         self.changed = True  # an event since the last state message
+        self.revision = 0  # counts the orders and updates taken (the route may have changed)
 
     # ------------------------------------------------------------------ queries
     def executing(self) -> bool:
@@ -185,6 +185,7 @@ class VehicleLogic:
             self.traversed.append((first["sequenceId"], first["nodeId"]))
             self._finish(a["actionId"] for a in first["actions"])
         self.update_id = uid
+        self.revision += 1
         self.errors = [e for e in self.errors if e["errorType"] not in ORDER_ERRORS]
         self.changed = True
         return True
@@ -259,23 +260,39 @@ class VehicleLogic:
                             {**where, "actionId": act["actionId"]},
                         )  # fmt: skip
                     )
-            pa, pb = a["nodePosition"], b["nodePosition"]
-            if not self._segment_free((pa["x"], pa["y"]), (pb["x"], pb["y"])):
-                raise OrderRejected(
-                    error("noRouteError", f"edge {e['edgeId']} crosses an obstacle or leaves the map", where)
-                )
+        bad = self._blocked_edges(nodes)
+        if bad:
+            e = edges[bad[0]]
+            where = {**refs, "edgeId": e["edgeId"], "sequenceId": e["sequenceId"]}
+            raise OrderRejected(
+                error("noRouteError", f"edge {e['edgeId']} crosses an obstacle or leaves the map", where)
+            )
 
     def _free(self, x: float, y: float) -> bool:
+        return bool(self._free_points(np.array([[x, y]], dtype=np.float64))[0])
+
+    def _free_points(self, pts: np.ndarray) -> np.ndarray:
+        """Which points float[K, 2] (m) lie on the map and on a free cell -> bool[K]."""
         sc = self.scenario
         H, W = sc.shape
-        if not (0.0 <= x < W * sc.cell_size and 0.0 <= y < H * sc.cell_size):
-            return False
-        (r, c), _ = world_to_cell(np.array([x, y]), sc.shape, sc.cell_size)
-        return 0 <= r < H and 0 <= c < W and not bool(sc.obstacles[r, c])
+        c = sc.cell_size
+        inside = (pts[:, 0] >= 0) & (pts[:, 0] < W * c) & (pts[:, 1] >= 0) & (pts[:, 1] < H * c)
+        col = np.clip(np.floor(pts[:, 0] / c).astype(np.int64), 0, W - 1)
+        row = np.clip(H - 1 - np.floor(pts[:, 1] / c).astype(np.int64), 0, H - 1)
+        return inside & ~sc.obstacles[row, col].astype(bool)
 
-    def _segment_free(self, a, b) -> bool:
-        n = max(2, int(math.ceil(math.dist(a, b) / (0.1 * self.scenario.cell_size))) + 1)
-        return all(self._free(*(np.asarray(a) + (np.asarray(b) - np.asarray(a)) * t)) for t in np.linspace(0, 1, n))
+    def _blocked_edges(self, nodes: list[dict]) -> list[int]:
+        """Indices of the straight edges between consecutive nodes that leave free cells (sampled every tenth of a
+        cell, all edges at once)."""
+        if len(nodes) < 2:
+            return []
+        p = np.array([[n["nodePosition"]["x"], n["nodePosition"]["y"]] for n in nodes], dtype=np.float64)  # [K, 2]
+        a, b = p[:-1], p[1:]
+        n = max(2, int(math.ceil(float(np.hypot(*(b - a).T).max()) / (0.1 * self.scenario.cell_size))) + 1)
+        t = np.linspace(0.0, 1.0, n)[None, :, None]
+        pts = a[:, None] + (b - a)[:, None] * t  # [K-1, n, 2]
+        ok = self._free_points(pts.reshape(-1, 2)).reshape(len(a), n).all(axis=1)
+        return np.flatnonzero(~ok).tolist()
 
     @staticmethod
     def _state_node(n: dict) -> dict:
@@ -284,12 +301,17 @@ class VehicleLogic:
         s["nodePosition"] = {k: p[k] for k in ("x", "y", "theta", "mapId", "allowedDeviationXY") if k in p}
         if "nodeDescription" in n:
             s["nodeDescription"] = n["nodeDescription"]
+        # what the state reports of it, built once (the state goes out on every event)
+        s["_public"] = {k: v for k, v in s.items() if k != "nodePosition"} | {
+            "nodePosition": {k: v for k, v in s["nodePosition"].items() if k != "allowedDeviationXY"}
+        }
         s["_actions"] = [a["actionId"] for a in n["actions"]]
         return s
 
     @staticmethod
     def _state_edge(e: dict) -> dict:
         s = {k: e[k] for k in ("edgeId", "sequenceId", "released")}
+        s["_public"] = dict(s)
         s["_actions"] = [a["actionId"] for a in e["actions"]]
         return s
 
@@ -360,12 +382,8 @@ class VehicleLogic:
             "orderUpdateId": self.update_id,
             "lastNodeId": self.last_node_id,
             "lastNodeSequenceId": self.last_node_seq,
-            "nodeStates": [
-                {k: v for k, v in n.items() if k[0] != "_" and k != "nodePosition"}
-                | {"nodePosition": {k: v for k, v in n["nodePosition"].items() if k != "allowedDeviationXY"}}
-                for n in self.nodes
-            ],  # fmt: skip
-            "edgeStates": [{k: v for k, v in e.items() if k[0] != "_"} for e in self.edges],
+            "nodeStates": [n["_public"] for n in self.nodes],
+            "edgeStates": [e["_public"] for e in self.edges],
             "actionStates": list(self.action_states.values()),
             "instantActionStates": list(self.instant_states.values()),
             "paused": self.paused,
