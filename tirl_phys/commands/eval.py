@@ -110,9 +110,13 @@ def run(args: argparse.Namespace) -> int:
     _one_thread()
     report = evaluate(solver, suite, args.out, opts, suite_text=suite_spec_text(args.suite), resume=args.resume)
     print(f"{report['solver']} on {report['suite']}:")
+    # a stochastic policy's argmax run beside the sampled one: argmax is what a deterministic (ONNX) consumer gets
+    greedy = {(g["map_size"], g["agents"]): g for g in report.get("greedy_results", [])}
     for r in report["results"]:
+        g = greedy.get((r["map_size"], r["agents"]))
+        argmax = "" if g is None else f" (sampled), argmax {fmt(g, 'success_rate', 3)}"
         print(
-            f"  {r['map_size']} / {r['agents']:>3} agents: success {fmt(r, 'success_rate', 3)}, "
+            f"  {r['map_size']} / {r['agents']:>3} agents: success {fmt(r, 'success_rate', 3)}{argmax}, "
             f"steps {fmt(r, 'avg_steps_success', 1)} (solved) {fmt(r, 'avg_steps_all', 1)} (all), "
             f"{r['wall_s']:.1f} s"
         )

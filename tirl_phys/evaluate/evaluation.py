@@ -135,17 +135,18 @@ def evaluate(
     journal = Journal(out, cfg, resume)
     try:
         tasks = make_tasks(solver, suite, opts, runs, set(journal.records))
-        total = sum(len(seeds) for _, _, seeds in runs) * suite.num_cases
+        per_case = sum(len(seeds) for _, _, seeds in runs)  # episodes of one case: its runs x their seeds
         if resume and journal.records:
-            _say(f"resuming: {len(journal.records)} of {total} episodes already done")
+            _say(f"resuming: {len(journal.records)} of {per_case * suite.num_cases} episodes already done")
+        # the bar counts cases (a case is done when all its episodes are), not episodes: 20 cases show 20
         bar = tqdm(
-            total=total,
-            initial=len(journal.records),
+            total=suite.num_cases,
+            initial=len(journal.records) / per_case,
             unit="case",
             disable=not opts.progress,
             dynamic_ncols=True,
             smoothing=0.05,
-            desc=solver.label[:40],
+            desc=solver.label[:40] + (f" ({per_case} episodes a case)" if per_case > 1 else ""),
             bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total} [{elapsed}<{remaining}, {rate_fmt}]",
         )
 
@@ -154,7 +155,8 @@ def evaluate(
             journal.add_timing(task.run, task.seed, s.map_size, s.agents, len(s.cases), spent.wall_s, spent.cpu_s)
 
         def on_progress(x: float) -> None:
-            bar.update(min(x, bar.total - bar.n))  # fractions of cases add up with rounding: never past the end
+            # x: episodes (or fractions of one); fractions add up with rounding: never past the end
+            bar.update(min(x / per_case, bar.total - bar.n))
 
         h = Handler(journal.add, on_progress, on_done)
         try:
