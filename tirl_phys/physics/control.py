@@ -81,15 +81,14 @@ def predict_pose(pose: np.ndarray, pending: np.ndarray, lag: np.ndarray, wheel_r
     """
     out = np.array(pose, dtype=np.float64)
     L = pending.shape[0]
-    for k in range(L):  # command k (oldest first) is still pending for robots with lag > L - 1 - k
-        live = lag > L - 1 - k  # [N]
-        if not live.any():
-            continue
-        w = pending[k]
-        v = 0.5 * wheel_radius * (w[:, 0] + w[:, 1])
-        om = wheel_radius * (w[:, 1] - w[:, 0]) / track
-        mid = out[:, 2] + 0.5 * om * dt
-        out[:, 0] += np.where(live, v * dt * np.cos(mid), 0.0)
-        out[:, 1] += np.where(live, v * dt * np.sin(mid), 0.0)
-        out[:, 2] = np.where(live, wrap_angle(out[:, 2] + om * dt), out[:, 2])
+    live = np.asarray(lag)[None, :] > (L - 1 - np.arange(L))[:, None]  # [L, N] still pending
+    if not live.any():
+        return out
+    v = 0.5 * wheel_radius * (pending[..., 0] + pending[..., 1]) * live  # [L, N]
+    om = wheel_radius * (pending[..., 1] - pending[..., 0]) / track * live
+    turned = np.cumsum(om, axis=0) * dt  # [L, N] heading change after each pending command
+    mid = out[None, :, 2] + turned - 0.5 * om * dt  # midpoint heading of each command
+    out[:, 0] += (v * np.cos(mid)).sum(axis=0) * dt
+    out[:, 1] += (v * np.sin(mid)).sum(axis=0) * dt
+    out[:, 2] = wrap_angle(out[:, 2] + turned[-1])
     return out

@@ -15,7 +15,8 @@ what it models (README "Fleet model" has the table with the sources):
   the two geoms' coefficients, so the floor is set to 0 and each robot's wheels carry the pair's value.
 - ``start_skew`` [lo, hi] s: each robot starts each of its moves this much late (uniform per move).
 - ``pause_probability`` / ``pause_duration`` [lo, hi] s: per move, a robot halts before it (blocked or
-  faulty) with this probability, for a uniform duration.
+  faulty) with this probability, for a uniform duration; a ``robots`` entry may give one robot its own
+  ``pause_probability`` / ``pause_duration``.
 - ``localisation``: ``truth`` (the simulator's pose, the ideal), ``odometry`` (wheel odometry from the
   wheel joint encoders with a per-wheel radius error ``wheel_radius_error`` (relative sigma) and encoder
   noise ``encoder_noise`` (relative sigma of each increment), reset to a floor-code reading whenever the
@@ -47,6 +48,8 @@ _PER_ROBOT = (
     "friction",
     "start_skew",
     "slow",
+    "pause_probability",
+    "pause_duration",
 )  # what a "robots" entry may fix
 FAULT_KINDS = ("slow", "weak_motor", "high_latency", "low_friction", "skew", "pause")
 
@@ -139,6 +142,14 @@ class FleetSpec:
                         if not isinstance(v, bool):
                             raise InputError(f"{where}fleet field robots[{k}].slow must be true or false")
                         continue
+                    if key == "pause_probability":  # one robot that halts (blocked, faulty) more often
+                        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0):
+                            raise InputError(f"{where}fleet field robots[{k}].pause_probability must be in [0, 1]")
+                        continue
+                    if key == "pause_duration":
+                        if _range(v, f"robots[{k}].pause_duration", where)[0] < 0:
+                            raise InputError(f"{where}fleet field robots[{k}].pause_duration must be >= 0 s")
+                        continue
                     lo, _ = _range(v, f"robots[{k}].{key}", where)
                     if key in ("latency", "start_skew") and lo < 0:
                         raise InputError(f"{where}fleet field robots[{k}].{key} must be >= 0 s, got {v!r}")
@@ -223,6 +234,15 @@ class FleetSpec:
                     friction = np.full(N, np.nan)
                 friction[i] = r["friction"] if not isinstance(r["friction"], list) else rng.uniform(*r["friction"])
         limit = np.where(slow, limit * self.slow_scale, limit)
+        pause_p = pause_d = None  # per-robot pauses (robots entries); None: the spec's, the same for all
+        if any("pause_probability" in r or "pause_duration" in r for r in self.robots or ()):
+            pause_p = np.full(N, float(self.pause_probability))
+            pause_d = np.tile(np.array(self.pause_duration, dtype=np.float64), (N, 1))
+            for i, r in enumerate(self.robots):
+                if "pause_probability" in r:
+                    pause_p[i] = float(r["pause_probability"])
+                if "pause_duration" in r:
+                    pause_d[i] = _range(r["pause_duration"], "pause_duration", "")
         return Fleet(
             spec=self,
             seed=int(seed),
@@ -233,6 +253,8 @@ class FleetSpec:
             friction=friction,
             start_skew=skew,
             wheel_radius_error=radius_err,
+            pause_probability=pause_p,
+            pause_duration=pause_d,
         )
 
 
@@ -251,6 +273,8 @@ class Fleet:
     friction: np.ndarray | None
     start_skew: np.ndarray
     wheel_radius_error: np.ndarray
+    pause_probability: np.ndarray | None = None  # float[N] per robot (robots entries), None: the spec's
+    pause_duration: np.ndarray | None = None  # float[N, 2] s
 
     @property
     def num_robots(self) -> int:
@@ -270,6 +294,7 @@ class Fleet:
             and self.friction is None
             and not np.any(self.start_skew)
             and s.pause_probability == 0.0
+            and (self.pause_probability is None or not np.any(self.pause_probability))
             and s.localisation == "truth"
         )
 
@@ -279,7 +304,11 @@ class Fleet:
         lo, hi = self.start_skew[robots, 0], self.start_skew[robots, 1]
         skew = lo + (hi - lo) * rng.random(len(robots))
         pause = np.zeros(len(robots))
-        if self.spec.pause_probability > 0:
+        if self.pause_probability is not None:  # per-robot pauses: the same draws, each robot's own odds
+            hit = rng.random(len(robots)) < self.pause_probability[robots]
+            lo_p, hi_p = self.pause_duration[robots, 0], self.pause_duration[robots, 1]
+            pause = hit * (lo_p + (hi_p - lo_p) * rng.random(len(robots)))
+        elif self.spec.pause_probability > 0:
             hit = rng.random(len(robots)) < self.spec.pause_probability
             lo_p, hi_p = self.spec.pause_duration
             pause = hit * (lo_p + (hi_p - lo_p) * rng.random(len(robots)))

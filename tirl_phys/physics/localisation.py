@@ -86,8 +86,10 @@ class Odometry:
         distance s (the readings' displacement along its heading) and turned dth (the readings' headings), so
         its wheels travelled s -/+ dth * track / 2; over the encoder counts that is each wheel's radius.  Only
         segments of at least half a cell count (a robot standing on a code re-reads it every period)."""
-        a, b = self._anchor[seen], self.pose[seen]
         counts = self._counts[seen]  # [S, 2] rad
+        if not np.any(np.abs(counts).min(axis=1) * self.nominal_radius > 0.4 * self._cell):
+            return  # standing on the code (re-read every period) or a short hop: nothing to learn
+        a, b = self._anchor[seen], self.pose[seen]
         th = a[:, 2] + 0.5 * wrap_angle(b[:, 2] - a[:, 2])
         s = (b[:, 0] - a[:, 0]) * np.cos(th) + (b[:, 1] - a[:, 1]) * np.sin(th)  # signed (reverse: < 0)
         dth = wrap_angle(b[:, 2] - a[:, 2])

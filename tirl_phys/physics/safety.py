@@ -220,7 +220,12 @@ class SafetyFunctions:
         floor-code localisation.  Returns the drive speed targets float[N] (m/s, inf: no limit)."""
         sp, N = self.spec, self.N
         target = np.full(N, np.inf)
-        for i in range(N):
+        # only robots with something going on take the per-robot path (most robots, most periods, have nothing)
+        busy = protective | warning | self.stop | self.warn | (self.fault != "") | self.creep
+        busy |= (follow_err > sp.following_error) | (self.follow_t > 0) | (slip > sp.slip_limit) | (self.slip_t > 0)
+        if since_code is not None:
+            busy |= (since_code > sp.code_distance) | (moving_since_code > sp.code_time) | (code_read & self.creep)
+        for i in np.flatnonzero(busy):
             if self.fault[i] == "stuck":
                 target[i] = 0.0
                 continue
@@ -370,8 +375,10 @@ class SafetyLayer:
         self.limit = np.full(N, np.inf)  # the drive's rim-speed limit (m/s)
         self.pending = np.zeros((int(self.lag.max()) + 1, N, 2))  # last commands, oldest first
         self.moving_since_code = np.zeros(N)
-        self.protective = np.zeros(N, dtype=bool)
+        self.protective = np.zeros(N, dtype=bool)  # the scanners' outputs of the last scan cycle
         self.warning = np.zeros(N, dtype=bool)
+        self.seen = [""] * N
+        self._evaluated = -1
         self.prot_len = np.zeros(N)
         self.warn_len = np.zeros(N)
         self.direction = np.zeros(N)
@@ -379,7 +386,10 @@ class SafetyLayer:
         self.unplanned_min = np.inf  # over the run
         self.scan_wall = 0.0  # s spent scanning and in the safety functions
         self.limited_periods = np.zeros(N, dtype=np.int64)  # control periods with the drive limited
-        est = self.ex._estimator
+        # coordinated groups (a rotation cycle moving as one): members mute each other in their fields and
+        # stop together (the fleet controller synchronises them; a lagging member trips its following error)
+        self.group = np.full(N, -1, dtype=np.int64)
+        est = getattr(self.ex, "_estimator", None)  # made by the executor's reset, which calls this again
         if self.enabled and est is not None and hasattr(est, "calibrate"):
             est.calibrate = True  # odometry self-calibration from code-to-code distances
 
@@ -411,10 +421,22 @@ class SafetyLayer:
             turning, turn_radius(np.maximum(np.abs(w_meas), np.abs(w_ref)), agv.circumradius, sp, self.dt), 0.0
         )
         reach = float(max(warn.max() + agv.half_length, turn.max(), agv.circumradius)) + 0.05
-        ranges = self.scanner.scan(d, true, t, cutoff=reach)
-        hit_p, hit_w, _ = field_hits(self.scanner.points(ranges), direction, agv.half_length, agv.half_width,
-                                     prot, warn, sp.side_margin, turn)  # fmt: skip
-        seen = [self._what(i) if (hit_p[i] or hit_w[i]) else "" for i in range(N)]
+        # standing robots have no travel field: only moving or turning ones scan
+        ranges = self.scanner.scan(d, true, t, cutoff=reach, active=(direction != 0) | (turn > 0))
+        if np.any(self.group >= 0):
+            owner = ex.scene.geom_robot[np.maximum(self.scanner.hit_geom, 0)]  # [N, B] robot hit (-1: none)
+            partner = (owner >= 0) & (self.scanner.hit_geom >= 0)
+            partner &= (self.group[:, None] >= 0) & (self.group[np.maximum(owner, 0)] == self.group[:, None])
+            ranges = np.where(partner, np.inf, ranges)
+        if self.scanner.scans != self._evaluated:  # the scanner evaluates its fields once per scan cycle
+            self._evaluated = self.scanner.scans
+            pts = self.scanner.points(ranges)
+            hit_p, hit_w, _ = field_hits(
+                pts, direction, agv.half_length, agv.half_width, prot, warn, sp.side_margin, turn
+            )
+            self.protective, self.warning = hit_p, hit_w
+            self.seen = [self._what(i) if (hit_p[i] or hit_w[i]) else "" for i in range(N)]
+        hit_p, hit_w, seen = self.protective, self.warning, self.seen
         # following error: the estimate against the reference (what the drive controller knows)
         follow = np.hypot(sensed[:, 0] - ref[:, 0], sensed[:, 1] - ref[:, 1])
         slip = ground_slip(true[:, 2], d.qvel[ex._vidx], wheel_vel, agv.wheel_radius, agv.track)
@@ -429,13 +451,7 @@ class SafetyLayer:
             self.moving_since_code if odo else None,
             est.code_read if odo else None,
         )  # fmt: skip
-        self.protective, self.warning, self.prot_len, self.warn_len, self.direction = (
-            hit_p,
-            hit_w,
-            prot,
-            warn,
-            direction,
-        )
+        self.prot_len, self.warn_len, self.direction = prot, warn, direction
         # the drive's limit ramps down at the braking deceleration and up at the restart acceleration
         self.limit = ramp_limit(self.limit, target, sp.decel, sp.restart_accel, self.dt)
         self.limited_periods += np.isfinite(self.limit)
@@ -445,6 +461,9 @@ class SafetyLayer:
             np.where(rim_ref > 1e-9, np.clip(self.limit / np.maximum(rim_ref, 1e-9), 0.0, 1.0), (self.limit > 0) * 1.0),
             1.0,
         )
+        for g in np.unique(self.group[self.group >= 0]):
+            members = self.group == g
+            self.rate[members] = self.rate[members].min()  # a group moves as one: the slowest member's clock
         if self.functions.stuck and not ex._failure:
             i, why = self.functions.stuck[0]
             ex._failure = f"robot {i} is stuck: {why}"
@@ -478,6 +497,13 @@ class SafetyLayer:
     def ahead(self) -> np.ndarray:
         """Physics steps of reference lookahead per robot int[N]: its nominal delay (a command issued now acts then)."""
         return self.lag * self.ex.config.substeps if self.enabled else np.zeros(self.N, dtype=np.int64)
+
+    def coordinate(self, robots, group: int) -> None:
+        """Robots that start a synchronised group move (a rotation cycle) together; ``release`` each at its end."""
+        self.group[np.asarray(list(robots), dtype=np.int64)] = int(group)
+
+    def release(self, robot: int) -> None:
+        self.group[int(robot)] = -1
 
     def holding(self) -> bool:
         """True while some robot is held by a safety function (its plan is delayed, not deadlocked)."""
@@ -534,6 +560,11 @@ def attach(executor, mode: str = "on", spec: SafetySpec | None = None, drops=(),
     if mode == "off" and not drops:
         executor.safety = None
         return None
+    if mode == "on" and getattr(executor, "kind", "") != "adg":
+        raise InputError(
+            f"--safety on needs --executor adg (the {getattr(executor, 'kind', '?')} executor cannot delay one robot "
+            "while the others go on); use --safety off"
+        )
     executor.safety = SafetyLayer(executor, spec, drops, seed, enabled=mode == "on")
     return executor.safety
 

@@ -37,7 +37,7 @@ class ScannerSpec:
     height: scan plane above the floor (m); tolerance: the scanner's measurement tolerance TZ (m), a
     supplement of every protective field."""
 
-    beams: int = 360
+    beams: int = 180
     fov: float = 2 * math.pi
     max_range: float = 3.0
     scan_time: float = 0.030
@@ -132,21 +132,23 @@ class Scanner:
         return time >= self._next - 1e-9
 
     def scan(self, data: mujoco.MjData, pose: np.ndarray, time: float | None = None,
-             cutoff: float | None = None) -> np.ndarray:  # fmt: skip
+             cutoff: float | None = None, active: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
         """Scan from the true poses float[N, 3] (x, y, yaw); returns ranges float[N, B] (m, inf: nothing).
 
         With ``time`` given, a scan is only taken when its cycle is due (otherwise the last scan is returned).
         ``cutoff`` (m, <= max_range): returns farther than this are not needed (the largest field) and read inf.
+        ``active`` bool[N]: only these robots scan (the others' fields are off: standing robots); all by default.
         ``data`` must hold the current kinematics (after mj_step / mj_forward)."""
         if time is not None:
             if not self.due(time):
                 return self.ranges
             self._next = time + self.spec.scan_time
         reach = self.spec.max_range if cutoff is None else min(float(cutoff), self.spec.max_range)
+        on = np.ones(len(pose), dtype=bool) if active is None else np.asarray(active, dtype=bool)
         if self.method == "mujoco":
-            self._scan_mujoco(data, pose, reach)
+            self._scan_mujoco(data, pose, reach, on)
         else:
-            self._scan_batched(data, pose, reach)
+            self._scan_batched(data, pose, reach, on)
         sp = self.spec
         if sp.range_noise > 0:
             hit = np.isfinite(self.ranges)
@@ -164,7 +166,7 @@ class Scanner:
         out[:, :, 1] = s * self.cos + c * self.sin
         return out
 
-    def _scan_mujoco(self, data: mujoco.MjData, pose: np.ndarray, reach: float) -> None:
+    def _scan_mujoco(self, data: mujoco.MjData, pose: np.ndarray, reach: float, on: np.ndarray) -> None:
         B = self.spec.beams
         vec = self._directions(pose)
         gid = np.zeros(B, dtype=np.int32)
@@ -172,7 +174,9 @@ class Scanner:
         m = self.model
         solid = np.zeros(m.ngeom, dtype=bool)
         solid[self._geoms] = True
-        for i in range(len(self.body)):
+        self.ranges[:] = np.inf
+        self.hit_geom[:] = -1
+        for i in np.flatnonzero(on):
             pnt = np.array([pose[i, 0], pose[i, 1], self.spec.height])
             mujoco.mj_multiRay(m, data, pnt, vec[i].reshape(-1), None, 1, int(self.body[i]), gid, dist, None, B, reach)
             r = dist.copy()
@@ -183,7 +187,7 @@ class Scanner:
             self.ranges[i] = r
             self.hit_geom[i] = np.where(bad, -1, gid)
 
-    def _scan_batched(self, data: mujoco.MjData, pose: np.ndarray, reach: float) -> None:
+    def _scan_batched(self, data: mujoco.MjData, pose: np.ndarray, reach: float, on: np.ndarray) -> None:
         N, B = len(pose), self.spec.beams
         h = self.spec.height
         G = self._geoms
@@ -191,8 +195,20 @@ class Scanner:
         gmat = data.geom_xmat[G].reshape(-1, 3, 3)  # [G, 3, 3] columns: the geom's axes in the world
         # geoms that cross the scan plane (bounding sphere) and lie within reach of the robot, not its own
         near_plane = np.abs(gpos[:, 2] - h) <= self._rbound
-        d = np.hypot(pose[:, None, 0] - gpos[None, :, 0], pose[:, None, 1] - gpos[None, :, 1])  # [N, G]
+        rx = pose[:, None, 0] - gpos[None, :, 0]  # [N, G]
+        ry = pose[:, None, 1] - gpos[None, :, 1]
+        d = np.hypot(rx, ry)
+        # boxes: the distance to their footprint in the plane (the bounding circle of a long shelf or the border
+        # wall is far too loose); a box tilted out of the plane keeps its bounding circle
+        upright = self._type == _BOX
+        upright &= np.abs(gmat[:, 2, 2]) > 1.0 - 1e-6
+        if upright.any():
+            ax, ay = gmat[upright][:, :2, 0], gmat[upright][:, :2, 1]  # [U, 2] the box's x / y axes in the plane
+            lx = np.abs(rx[:, upright] * ax[:, 0] + ry[:, upright] * ax[:, 1]) - self._size[upright, 0]
+            ly = np.abs(rx[:, upright] * ay[:, 0] + ry[:, upright] * ay[:, 1]) - self._size[upright, 1]
+            d[:, upright] = np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0)) - self._rbound[upright]
         cand = (d < reach + self._rbound[None]) & near_plane[None] & (self._owner[None] != np.arange(N)[:, None])
+        cand &= on[:, None]
         ri, gi = np.nonzero(cand)  # pairs, sorted by robot
         self.ranges[:] = np.inf
         self.hit_geom[:] = -1

@@ -16,6 +16,9 @@ entity                          content
 ``world/plan/cells``            every robot's cell at each decision step
 ``world/contacts``              one point per contact event, labelled with its bodies and depth
 ``world/margins``               one point per margin violation (threshold broken without contact), labelled
+``world/safety``                one point per safety event (protective stop, slowdown, fault, dropped
+                                obstacle) at the robot, labelled with its kind and cause; the unplanned
+                                obstacles as boxes ``world/safety/obstacles`` from their drop time
 ``metrics/obstacle_clearance``  footprint to obstacle / wall distance (minimum over each sample interval)
 ``metrics/track_error/<name>``  tracking error (m) as Scalars
 ``metrics/clearance``           minimum clearance between robot bodies (m) as Scalars
@@ -206,6 +209,7 @@ def record(
             _log_plan(rec, trace, names, colors, times)
             _log_contacts(rec, trace.contacts)
             _log_margins(rec, margins)
+            _log_safety(rec, trace, cell)
             oc = np.asarray(getattr(trace, "obstacle_clearance", np.full(K, np.inf)), dtype=np.float64)
             if oc.shape == (K,):
                 oc = np.where(np.isfinite(oc), oc, np.nan)
@@ -266,6 +270,43 @@ def _log_margins(rec: rr.RecordingStream, events) -> None:
     colors = np.tile(np.array([[255, 170, 0, 255]], np.uint8), (len(events), 1))
     cols = rr.Points3D.columns(positions=pos, colors=colors, labels=labels, radii=np.full(len(pos), 0.04))
     rec.send_columns("world/margins", indexes=_indexes(t, s), columns=cols)
+
+
+SAFETY_COLORS = {"protective_stop": [220, 0, 220], "slowdown": [255, 220, 0], "navigation_fault": [0, 160, 255],
+                 "following_error": [255, 90, 0], "wheel_slip": [255, 90, 0], "stuck": [120, 0, 0],
+                 "obstacle_dropped": [140, 90, 40]}  # fmt: skip
+
+
+def _log_safety(rec: rr.RecordingStream, trace, cell: float) -> None:
+    """The safety layer's events (trace.info["safety"]) as labelled points at the robot (or obstacle) and time."""
+    info = (getattr(trace, "info", None) or {}).get("safety") or {}
+    events = [e for e in info.get("events", ()) if not e["kind"].endswith("_end")]
+    if not events:
+        return
+    times = np.asarray(trace.time, dtype=np.float64)
+    pose = np.asarray(trace.pose, dtype=np.float64)
+    sc = trace.scenario
+    t = np.array([e["time"] for e in events], dtype=np.float64)
+    k = np.clip(np.searchsorted(times, t), 0, len(times) - 1)
+    pos = np.zeros((len(events), 3))
+    for n, e in enumerate(events):
+        if e["robot"] >= 0:
+            pos[n, :2] = pose[k[n], e["robot"], :2]
+        else:
+            pos[n, :2] = cell_to_world(np.array(e["cell"]), sc.shape, cell)
+        pos[n, 2] = 0.3 * cell
+    s = np.asarray(trace.step, dtype=np.int64)[k]
+    colors = np.array([SAFETY_COLORS.get(e["kind"], [200, 200, 200]) + [255] for e in events], np.uint8)
+    labels = [f"{e['kind']}: {e['cause']}" + (f" (robot {e['robot']})" if e["robot"] >= 0 else "") for e in events]
+    cols = rr.Points3D.columns(positions=pos, colors=colors, labels=labels, radii=np.full(len(pos), 0.035))
+    rec.send_columns("world/safety", indexes=_indexes(t, s), columns=cols)
+    for n, e in enumerate(events):
+        if e["kind"] != "obstacle_dropped":
+            continue
+        rec.set_time("sim_time", duration=float(e["time"]))
+        half = [0.4 * cell, 0.4 * cell, 0.075] if e["cause"] == "pallet" else [0.1 * cell, 0.1 * cell, 0.3]
+        rec.log(f"world/safety/obstacles/{n}", rr.Boxes3D(centers=[[pos[n, 0], pos[n, 1], half[2]]],
+                                                           half_sizes=[half], colors=[[140, 90, 40]]))  # fmt: skip
 
 
 def _log_contacts(rec: rr.RecordingStream, contacts) -> None:

@@ -242,11 +242,15 @@ class AdgExecutor(GridExecutor):
         yaw = self._yaw.copy()
         home = cell_to_world(np.asarray(cells), sc.shape, c)
         hold = np.concatenate([home, yaw[:, None]], axis=1)  # [N, 3] reference while not moving
-        prof: list = [None] * N  # (ref float[J, 3], vel float[J, 2], start tick)
+        prof: list = [None] * N  # (ref float[J, 3], vel float[J, 2], start clock)
         gate_ok: set[tuple[int, int]] = set()  # latched dependencies (robot, move) whose deps are met
         radius = self.agv.circumradius
         hl, hw = self.agv.half_length, self.agv.half_width
         tick = 0
+        # each robot's reference time in physics steps: it runs slower while a safety function limits the robot
+        # and stops while it is stopped (a stopped robot is a delayed one); without a safety layer: sub per tick
+        clock = np.zeros(N)
+        layer = self.safety if self.safety is not None and self.safety.enabled else None
         last_progress = float(self.data.time)
         settle_t0 = np.zeros(N)
 
@@ -296,7 +300,7 @@ class AdgExecutor(GridExecutor):
             ref[:, 2] = yaw[i]
             vel = np.zeros((p.num_samples, 2))
             vel[:, 0] = p.vel * direction
-            prof[i] = (ref, vel, tick)
+            prof[i] = (ref, vel, clock[i])
             run_end[i] = k1
             phase[i] = MOVE
             if k1 > k0:
@@ -319,7 +323,7 @@ class AdgExecutor(GridExecutor):
             ref[:, 2] = yaw[i] + math.copysign(1.0, delta) * p.pos
             vel = np.zeros((p.num_samples, 2))
             vel[:, 1] = math.copysign(1.0, delta) * p.vel
-            prof[i] = (ref, vel, tick)
+            prof[i] = (ref, vel, clock[i])
             yaw[i] = wrap_angle(yaw[i] + delta)
             phase[i] = TURN
 
@@ -335,13 +339,13 @@ class AdgExecutor(GridExecutor):
 
         zero = np.zeros((N, 2))
 
-        def refs(offset: int) -> tuple[np.ndarray, np.ndarray]:
-            """Every robot's reference pose / velocity ``offset`` physics steps into this control period."""
+        def refs(offset: int, ahead: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+            """Every robot's reference pose / velocity ``offset`` (+ ``ahead[i]``) physics steps into this period."""
             ref_now, vel_now = hold.copy(), zero.copy()
             for i in range(N):
                 if prof[i] is not None:
                     ref, vel, t0 = prof[i]
-                    j = min((tick - t0) * sub + offset, len(ref) - 1)
+                    j = min(int(clock[i] - t0 + 1e-9) + offset + (0 if ahead is None else int(ahead[i])), len(ref) - 1)
                     ref_now[i] = ref[j]
                     vel_now[i] = vel[j]
             return ref_now, vel_now
@@ -371,7 +375,7 @@ class AdgExecutor(GridExecutor):
                         start_turn_or_gate(i)
                     elif ph == TURN:
                         ref, _, t0 = prof[i]
-                        if (tick - t0) * sub < len(ref) - 1:
+                        if int(clock[i] - t0 + 1e-9) < len(ref) - 1:
                             break
                         hold[i] = ref[-1]
                         prof[i] = None
@@ -386,6 +390,8 @@ class AdgExecutor(GridExecutor):
                             D = max(min_duration(c, lin_i[r]) for r, _ in members)
                             for r, kk in members:
                                 start_move(r, kk, kk, D)
+                            if layer is not None:  # the group moves as one: members mute each other, stop together
+                                layer.coordinate([r for r, _ in members], mv.group)
                             progressed = True
                             break
                         if not dep_met(i, k):
@@ -404,11 +410,13 @@ class AdgExecutor(GridExecutor):
                         progressed = True
                     elif ph == MOVE:
                         ref, _, t0 = prof[i]
-                        if (tick - t0) * sub < len(ref) - 1:
+                        if int(clock[i] - t0 + 1e-9) < len(ref) - 1:
                             break
                         hold[i] = ref[-1]
                         prof[i] = None
                         phase[i] = SETTLE
+                        if layer is not None:
+                            layer.release(i)
                         settle_t0[i] = now
                     elif ph == SETTLE:
                         e = est[i]
@@ -442,7 +450,7 @@ class AdgExecutor(GridExecutor):
                         self._done_moves[i] = int(run_end[i]) + 1
                     else:  # DONE
                         break
-            if progressed:
+            if progressed or (layer is not None and layer.holding()):  # held by a safety function: delayed
                 last_progress = now
             if plan_mode:
                 steps = [moves[i][nxt[i]].step if nxt[i] < len(moves[i]) else 1 << 30 for i in range(N)]
@@ -466,12 +474,13 @@ class AdgExecutor(GridExecutor):
                 break
             # references of this control period
             ref_now, vel_now = refs(0)
-            self._command(ref_now, vel_now)
+            self._command(ref_now, vel_now, refs(0, layer.ahead()) if layer is not None else None)
             for s in range(1, sub + 1):
                 # the reference is only needed at the physics step that records a sample
                 due = float(self.data.time) + cfg.sim_dt >= self._next_record - 1e-9
                 self._physics_step(refs(s)[0] if due else ref_now)
             tick += 1
+            clock += sub if layer is None else sub * layer.rate
         self._yaw = yaw
         return reached
 

@@ -167,6 +167,7 @@ class Executor:
         self.fleet: Fleet | None = None if fleet is None or fleet.is_ideal else fleet
         if self.fleet is not None:
             apply_fleet(self.model, sc, self.fleet)
+        self.safety = None  # the safety layer: tirl_phys.physics.safety.attach (None: no scanner, today's executor)
 
     # ------------------------------------------------------------------ public
     @property
@@ -224,6 +225,8 @@ class Executor:
             self._lag = lag
             self._delay_line = np.zeros((int(lag.max()) + 1, N, 2))  # ring buffer of wheel commands
             self._tick = 0
+        if self.safety is not None:
+            self.safety.reset()  # the safety layer (tirl_phys.physics.safety), when one is attached
         self._check_contacts()  # robots placed overlapping touch before the first physics step
         self._record()
         self._bar = None
@@ -262,13 +265,21 @@ class Executor:
             for s in range(1, sub + 1):
                 self._physics_step(ref[j + s])
 
-    def _command(self, ref: np.ndarray, vel: np.ndarray) -> None:
-        """One control period: sense (estimator), monitor tilt / slip, command the wheels (through the delay line)."""
+    def _command(self, ref: np.ndarray, vel: np.ndarray, ahead: tuple | None = None) -> None:
+        """One control period: sense (estimator), monitor tilt / slip, command the wheels (through the delay line).
+
+        With a safety layer: its one call per period (scanner, safety functions, the estimate predicted over the
+        nominal actuation delay); ``ahead``: the reference that far ahead, which the command is for."""
         agv, d = self.agv, self.data
         if self._estimator is not None:
             self._estimator.update(self._pose(), d.qpos[self._wheel_qadr])
         self.monitor.control_step(d.qpos[self._qidx], d.qvel[self._vidx], d.qvel[self._wheel_vadr])
-        cmd = body_command(self._sensed(), ref, vel, self.config.gains)  # [N, 2]
+        sensed = self._sensed()
+        if self.safety is not None:
+            sensed = self.safety.control_period(sensed, ref, vel)
+            if ahead is not None and self.safety.enabled:
+                ref, vel = ahead[0], ahead[1] * self.safety.rate[:, None]
+        cmd = body_command(sensed, ref, vel, self.config.gains)  # [N, 2]
         self._drive(wheel_speeds(cmd, agv.wheel_radius, agv.track, agv.max_wheel_speed))
 
     def _drive(self, wheels: np.ndarray) -> None:
@@ -278,8 +289,12 @@ class Executor:
             line = self._delay_line
             L = len(line)
             line[self._tick % L] = wheels
-            wheels = line[(self._tick - self._lag) % L, np.arange(self._N)]
+            issued, wheels = wheels, line[(self._tick - self._lag) % L, np.arange(self._N)]
             self._tick += 1
+        else:
+            issued = wheels
+        if self.safety is not None:
+            wheels = self.safety.drive(issued, wheels)  # drive-side: the safe speed limit, past the delay line
         self.data.ctrl[self._act] = wheels
 
     def _physics_step(self, ref_now: np.ndarray) -> None:
@@ -311,6 +326,8 @@ class Executor:
         r["obstacle_robot"].append(m["obstacle_robot"])
         r["tilt"].append(m["tilt"])
         r["slip"].append(m["slip"])
+        if self.safety is not None:
+            self.safety.record(r)  # the clearance to unplanned obstacles joins the sample's obstacle clearance
         self._next_record += self.config.record_dt
 
     def _check_contacts(self) -> None:
@@ -393,6 +410,8 @@ class Executor:
             "fleet": None if self.fleet is None else self.fleet.to_dict(),
             "pauses": self._pauses,
         }
+        if self.safety is not None:
+            info["safety"] = self.safety.report(float(self.data.time))
         success = not self._failure and bool(np.all(plan.positions[-1] == sc.goals))
         return PhysicsTrace(
             scenario=sc,
