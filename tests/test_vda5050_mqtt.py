@@ -296,3 +296,55 @@ def test_dispatched_real3_is_clean_and_all_traffic_validates(tmp_path, capsys):
     for log in (tmp_path / "traffic.jsonl", tmp_path / "twin" / "traffic.jsonl"):
         n, bad = validate_traffic(log, "2.1.0")
         assert n > 50 and bad == []
+
+
+def test_twin_cli_smoke(tmp_path, capsys):
+    at_goal = tmp_path / "home.json"
+    Scenario.from_dict({"name": "home", "cell_size": 0.5, "grid": ["...."], "starts": [[0, 1]],
+                        "goals": [[0, 1]]}).save(at_goal)  # fmt: skip
+    code, out, err = run_cli(capsys, "twin", at_goal, "--broker", "local", "--exit-when-idle", "0.2",
+                             "--time-limit", "20", "--out", tmp_path / "run", "--no-progress")  # fmt: skip
+    assert code == 0, out + err
+    assert out.startswith("CLEAN") and "0 orders" in out
+    for name in ("audit.json", "plan.json", "trace.npz", "traffic.jsonl", "vda5050.json"):
+        assert (tmp_path / "run" / name).is_file()
+    summary = json.loads((tmp_path / "run" / "vda5050.json").read_text())
+    assert summary["vehicles"]["agv0"]["orderId"] == "" and summary["messages"] >= 3  # ONLINE, factsheet, state
+    code, _, err = run_cli(capsys, "twin", at_goal, "--broker", "nowhere", "--out", tmp_path / "x")
+    assert code == 2 and "--broker must be HOST:PORT or local" in err
+    code, _, err = run_cli(capsys, "twin", at_goal, "--broker", "local", "--real-time-factor", "0", "--out",
+                           tmp_path / "x")  # fmt: skip
+    assert code == 2 and "--real-time-factor" in err
+
+
+def test_version_3_0_0_on_the_wire(broker, tmp_path):
+    tw = Twin(broker, LINE, tmp_path, version="3.0.0")
+    try:
+        o = M.outgoing(tw.order([(0, 0), (0, 1)]), "order", "3.0.0")
+        tw.master.publish(M.topic(MFR, "agv0", "order", "3.0.0"), encode(o))
+        got = wait_for(lambda: [m for _, _, m in tw.sniffer.messages("state", "agv0")
+                                if m["lastNodeId"] == "r0c1" and not m["driving"]])  # fmt: skip
+        s = got[-1]
+        assert s["version"] == "3.0.0" and "mobileRobotPosition" in s and "agvPosition" not in s
+        assert "powerSupply" in s and s["safetyState"]["activeEmergencyStop"] == "NONE"
+        assert wait_for(lambda: tw.sniffer.messages("factsheet", "agv0"))[-1][2]["mobileRobotGeometry"]
+    finally:
+        tw.close()
+    n, bad = validate_traffic(tmp_path / "run" / "traffic.jsonl", "3.0.0")
+    assert n > 5 and bad == []
+
+
+@pytest.mark.slow
+def test_bench_vda5050_smoke(capsys):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "scripts" / "bench_vda5050.py"
+    spec = importlib.util.spec_from_file_location("bench_vda5050", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.main(["--agents", "4", "--duration", "3", "--real-time-factor", "4", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["vehicles"] == 4 and r["invalid_messages"] == 0 and r["missed_updates"] == 0
+    assert r["state"]["count"] > 0 and r["visualization"]["count"] > 0 and r["moves_done"] > 0
+    assert r["twin_exit"] in (0, 1)

@@ -34,7 +34,7 @@ def add_arguments(p) -> None:
                    )  # fmt: skip
     p.add_argument("--time-limit", type=float, default=10.0, help="planner time limit in seconds (default 10)")
     p.add_argument("--timeout", type=float, default=600.0, metavar="S",
-                   help="give up after S wall seconds (default 600)")  # fmt: skip
+                   help="give up S wall seconds after the first orders went out (default 600)")  # fmt: skip
     p.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
                    help="wait at most S s for every vehicle to be ONLINE (default 30)")  # fmt: skip
     p.add_argument("--out", default=None, metavar="DIR", help="write DIR/dispatch.json and DIR/traffic.jsonl")

@@ -7,7 +7,7 @@ order updates.  An update a vehicle's state does not acknowledge (its ``orderUpd
 seconds is sent again (the standard's resend; at most ``max_resends`` times); one still missing at the end is a
 *missed order update*.  Every received message is validated against the schema of the version; a failing one
 is an error naming topic, field and vehicle.  The loop ends when every robot traversed its last node, on a
-vehicle error about its order, or at ``timeout`` (wall seconds).
+vehicle error about its order, or ``timeout`` wall seconds after the first orders went out.
 """
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ class Dispatcher:
                 sent_at[i] = time.monotonic()
             acked = {i: -1 for i in range(N)}
             resends = {i: 0 for i in range(N)}
-            deadline = t0 + timeout
+            deadline = time.monotonic() + timeout  # from the first orders (the wait for the vehicles is bounded above)
             while True:
                 if time.monotonic() > deadline:
                     res.reason = f"timeout after {timeout:g} s"
