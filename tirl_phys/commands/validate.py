@@ -27,6 +27,8 @@ HELP = "Monte-Carlo validation on an uncertain fleet: N runs over fleet seeds pe
 #: the robots themselves (no plan, no --executor: ORCA is its own executor)
 SOLVERS = solver_choices(executors=True)
 
+MAX_RUNS = 100_000  # --runs per case and executor (1e5 runs of ~1 s each is already a day on 2 cores)
+
 
 def add_arguments(p) -> None:
     from ._options import add_ray_option
@@ -94,6 +96,11 @@ def build(args):
         raise InputError(f"--runs must be positive, got {args.runs}")
     if args.workers <= 0:
         raise InputError(f"--workers must be positive, got {args.workers}")
+    if args.runs > MAX_RUNS:  # refused at once: a billion jobs would fill the memory for minutes before any run
+        raise InputError(
+            f"--runs {args.runs} is more than a campaign holds (at most {MAX_RUNS} per case: each run is a physics "
+            "simulation and a record in report.json); split it into campaigns with --seed"
+        )
     if args.max_steps is not None and args.max_steps < 0:
         raise InputError("--max-steps must be >= 0")
     fleet = resolve(args.fleet)
