@@ -22,7 +22,7 @@ LAYERS = [
     {"benchmarks", "grid", "experts", "policy", "viz"},  # DHC data, the grid backend, planners, networks, recordings
     {"policy_loader"},  # the one way a policy file is opened (physics, evaluate and the commands use it)
     {"physics", "train", "shield"},  # MuJoCo AGVs (uses viz), training, the PIBT shield (experts + policy)
-    {"evaluate", "vda5050"},  # benchmarks of any solver, on the grid or in physics; the VDA 5050 twin
+    {"evaluate", "vda5050", "lifelong"},  # benchmarks of any solver (grid or physics); the VDA 5050 twin; lifelong
     {"commands"},
     {"cli"},
 ]

@@ -1,0 +1,308 @@
+"""Lifelong solvers: windowed PIBT, rolling-horizon LaCAM (RHCR's scheme) and a learned policy.
+
+Each solver decides one joint action per step for every problem of a :class:`BatchLifelongEnv`
+(``reset(env)``, then ``act(env) -> int[B, N]``); the env applies the step rules, so every step is judged by
+them (planners must cause no bounce; the env counts any).
+
+- ``pibt``: PIBT with a one-step window (PIBT is lifelong by nature: it plans one step to the current goals and
+  commits it).  :func:`tirl_phys.experts.pibt.assign` is the core; distances come from the one BFS cache; an
+  agent's priority drops back to its tie-break when it reaches an errand (PIBT's rule), robots held by a delay
+  may only stay.
+- ``lacam:W:H``: rolling-horizon LaCAM: every H steps plan all robots with :func:`tirl_phys.experts.lacam.solve_lacam`
+  to their current targets (the goal, or for a goal farther than W steps the cell W steps along a shortest path
+  towards it: conflicts are resolved only inside the window, as RHCR does; W=0 plans to the goals themselves),
+  commit the first H steps, replan.  Two robots with one target (POGEMA's goals may coincide; an idle robot's
+  goal is its cell): the nearer keeps it, the other is sent to the nearest cell no one targets.  When LaCAM
+  finds no plan within its time limit, or a delay holds a robot the plan moves, that step is a PIBT step and
+  the next one replans.
+- ``policy``: a learned policy (any PolicyLike: ``tirl-phys`` checkpoints, optionally under the PIBT shield)
+  closed loop on observations whose heuristic channels follow each robot's current goal; nothing retrained.
+  The shield's priorities drop back to the tie-break on arrival, as PIBT's.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+
+import numpy as np
+
+from ..distance import distance_tables
+from ..errors import InputError
+from ..experts.lacam import solve_lacam
+from ..experts.pibt import NONE, _recursion_room, assign, neighbour_table
+from ..observation import make_observation
+from ..rollout import decide, new_decision_state
+from ..rules import action_between
+from ..scenario import Scenario
+from .env import BatchLifelongEnv, LifelongObserver
+
+SOLVERS = ("pibt", "lacam")
+DEFAULT_WINDOW = 0  # LaCAM plans to the goals themselves (chosen on validation seeds, docs/lifelong.md)
+DEFAULT_HORIZON = 2
+LACAM_TIME_LIMIT = 2.0  # s per replan; past it the step is a PIBT step
+
+
+class PibtCore:
+    """PIBT over flat cells for one problem with goals that change (a lifelong :class:`PibtPlanner`)."""
+
+    VARIANTS = 4
+
+    def __init__(self, obstacles: np.ndarray, robots: int, seed: int = 0) -> None:
+        self.obstacles = np.asarray(obstacles, dtype=bool)
+        H, W = self.obstacles.shape
+        self.W = W
+        self.nbrs = neighbour_table(~self.obstacles)
+        self.rng = np.random.default_rng(seed)
+        self.base = self.rng.random(robots).tolist()  # tie-breaks in [0, 1)
+        self.prio = list(self.base)
+        self.dist: list[list[int]] = [[] for _ in range(robots)]
+        self.goal = [NONE] * robots
+        self._memo: list[dict] = [{} for _ in range(robots)]
+        self._occ_now = [NONE] * (H * W)
+        self._occ_next = [NONE] * (H * W)
+        _recursion_room(robots)
+
+    def set_goals(self, robots: np.ndarray, goals: np.ndarray) -> None:
+        """New goals int[k, 2] for robots int[k]; their priorities drop back to the tie-break."""
+        if len(robots) == 0:
+            return
+        tabs = distance_tables(self.obstacles, goals).reshape(len(robots), -1)  # int32[k, H*W]
+        for i, g, tab in zip(robots.tolist(), goals.tolist(), tabs):
+            flat = g[0] * self.W + g[1]
+            if flat != self.goal[i]:
+                self.goal[i] = flat
+                self.dist[i] = tab.tolist()
+                self._memo[i] = {}
+            self.prio[i] = self.base[i]
+
+    def _orders(self, i: int, v: int):
+        m = self._memo[i]
+        out = m.get(v)
+        if out is None:
+            d = self.dist[i]
+            here = d[v]
+            closer = [u for u in self.nbrs[v] if d[u] < here]
+            farther = [u for u in self.nbrs[v] if d[u] >= here]
+            out = []
+            for k in range(self.VARIANTS):
+                a = closer[k % len(closer) :] + closer[: k % len(closer)] if closer else []
+                b = farther[k % len(farther) :] + farther[: k % len(farther)] if farther else []
+                out.append(tuple(a + [v] + b))
+            m[v] = out
+        return out
+
+    def step(self, cur: list[int], held: list[bool]) -> list[int]:
+        """Next flat cells from ``cur``; held robots stay."""
+        n = len(cur)
+        prio, base, goal = self.prio, self.base, self.goal
+        for i, c in enumerate(cur):
+            prio[i] = base[i] if c == goal[i] else prio[i] + 1.0
+        order = sorted(range(n), key=prio.__getitem__, reverse=True)
+        var = self.rng.integers(0, self.VARIANTS, size=n).tolist()
+        cand = [(c,) if h else self._orders(i, c)[v] for i, (c, v, h) in enumerate(zip(cur, var, held))]
+        occ_now, occ_next = self._occ_now, self._occ_next
+        for i, c in enumerate(cur):
+            occ_now[c] = i
+        nxt = [NONE] * n
+        assign(order, cur, cand, nxt, occ_now, occ_next)
+        for c in cur:
+            occ_now[c] = NONE
+        for c in nxt:
+            occ_next[c] = NONE
+        return nxt
+
+
+def _flat(pos: np.ndarray, W: int) -> list[int]:
+    return (pos[:, 0] * W + pos[:, 1]).tolist()
+
+
+def _actions(cur: list[int], nxt: list[int], W: int) -> np.ndarray:
+    c = np.asarray(cur, dtype=np.int64)
+    n = np.asarray(nxt, dtype=np.int64)
+    src = np.stack([c // W, c % W], axis=-1)
+    dst = np.stack([n // W, n % W], axis=-1)
+    a = action_between(src, dst)
+    if np.any(a < 0):
+        raise RuntimeError("planner produced a move that is not to a 4-neighbour")
+    return a
+
+
+class PibtSolver:
+    """Windowed PIBT (window 1, commit 1)."""
+
+    name = "pibt"
+
+    def __init__(self, seed: int = 0) -> None:
+        self.seed = seed
+
+    def reset(self, env: BatchLifelongEnv) -> None:
+        self.cores = [PibtCore(env.obstacles[b], env.N, self.seed + b) for b in range(env.B)]
+
+    def act(self, env: BatchLifelongEnv) -> np.ndarray:
+        W = env.shape[1]
+        out = np.zeros((env.B, env.N), dtype=np.int64)
+        for b, core in enumerate(self.cores):
+            ch = np.flatnonzero(env.goal_changed[b])
+            core.set_goals(ch, env.goals[b, ch])
+            cur = _flat(env.positions[b], W)
+            out[b] = _actions(cur, core.step(cur, env.held[b].tolist()), W)
+        return out
+
+
+def distinct_targets(obstacles: np.ndarray, cur: np.ndarray, want: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """int[N, 2] targets, pairwise distinct, each in its robot's component: robots nearer their wanted cell keep it,
+    the others take the nearest cell (BFS from the wanted cell) that no one targets yet."""
+    H, W = obstacles.shape
+    N = len(cur)
+    out = want.copy()
+    taken: set[int] = set()
+    order = np.argsort(dist, kind="stable")
+    free = ~obstacles
+    for i in order.tolist():
+        w = int(want[i, 0]) * W + int(want[i, 1])
+        if w not in taken:
+            taken.add(w)
+            continue
+        seen = {w}
+        q = deque([w])
+        while q:
+            u = q.popleft()
+            if u not in taken:
+                break
+            r, c = divmod(u, W)
+            for v, ok in ((u - W, r > 0), (u + W, r < H - 1), (u - 1, c > 0), (u + 1, c < W - 1)):
+                if ok and v not in seen and free.flat[v]:
+                    seen.add(v)
+                    q.append(v)
+        else:
+            raise InputError(f"no free target cell left for robot {i}")
+        taken.add(u)
+        out[i] = divmod(u, W)
+    assert len({int(r) * W + int(c) for r, c in out}) == N
+    return out
+
+
+class LacamSolver:
+    """Rolling-horizon LaCAM (RHCR's scheme with LaCAM): window W, commit horizon H."""
+
+    def __init__(
+        self,
+        window: int = DEFAULT_WINDOW,
+        horizon: int = DEFAULT_HORIZON,
+        time_limit: float = LACAM_TIME_LIMIT,
+        seed: int = 0,
+    ) -> None:
+        if window < 0 or horizon < 1 or (window and horizon > window):
+            raise InputError(f"lacam:W:H needs W >= 0 (0: no window), H >= 1 and H <= W, got W={window}, H={horizon}")
+        self.window, self.horizon, self.time_limit, self.seed = window, horizon, time_limit, seed
+        self.name = f"lacam:{window}:{horizon}"
+
+    def reset(self, env: BatchLifelongEnv) -> None:
+        self.cores = [PibtCore(env.obstacles[b], env.N, self.seed + b) for b in range(env.B)]
+        self.buffers: list[list[list[int]]] = [[] for _ in range(env.B)]
+        self.replans = 0
+        self.fallbacks = 0
+        self.plan_cpu = 0.0
+
+    def _targets(self, b: int, env: BatchLifelongEnv) -> np.ndarray:
+        core = self.cores[b]
+        W = env.shape[1]
+        cur = _flat(env.positions[b], W)
+        want = env.goals[b].copy()
+        d = np.array([core.dist[i][c] for i, c in enumerate(cur)], dtype=np.int64)
+        if self.window:
+            for i in np.flatnonzero(d > self.window).tolist():
+                u, di = cur[i], core.dist[i]
+                for _ in range(self.window):  # walk W steps down the BFS gradient
+                    u = next(v for v in core.nbrs[u] if di[v] < di[u])
+                want[i] = divmod(u, W)
+            d = np.minimum(d, self.window)
+        return distinct_targets(env.obstacles[b], env.positions[b], want, d)
+
+    def _plan(self, b: int, env: BatchLifelongEnv) -> list[list[int]] | None:
+        targets = self._targets(b, env)
+        sc = Scenario(env.obstacles[b], env.positions[b], targets, name="rolling-horizon")
+        c0 = time.process_time()
+        res = solve_lacam(sc, time_limit=self.time_limit, clock="cpu", seed=self.seed + self.replans)
+        self.plan_cpu += time.process_time() - c0
+        self.replans += 1
+        if res.plan is None:
+            return None
+        W = env.shape[1]
+        pos = np.asarray(res.plan.positions, dtype=np.int64)  # [T+1, N, 2]
+        steps = [(p[:, 0] * W + p[:, 1]).tolist() for p in pos[1 : 1 + self.horizon]]
+        return steps or [(pos[0][:, 0] * W + pos[0][:, 1]).tolist()]
+
+    def act(self, env: BatchLifelongEnv) -> np.ndarray:
+        W = env.shape[1]
+        out = np.zeros((env.B, env.N), dtype=np.int64)
+        for b, core in enumerate(self.cores):
+            ch = np.flatnonzero(env.goal_changed[b])
+            core.set_goals(ch, env.goals[b, ch])
+            cur = _flat(env.positions[b], W)
+            buf = self.buffers[b]
+            if not buf:
+                plan = self._plan(b, env)
+                if plan is not None:
+                    buf.extend(plan)
+            held = env.held[b].tolist()
+            nxt = buf.pop(0) if buf else None
+            if nxt is None or any(h and n != c for h, n, c in zip(held, nxt, cur)):
+                self.fallbacks += 1
+                buf.clear()  # the plan no longer holds: PIBT this step, replan at the next
+                nxt = core.step(cur, held)
+            out[b] = _actions(cur, nxt, W)
+        return out
+
+
+class PolicySolver:
+    """A learned policy (PolicyLike), goals replaced on arrival; a shielded policy's priorities reset on arrival."""
+
+    def __init__(self, policy, seed: int = 0) -> None:
+        self.policy = policy
+        self.seed = seed
+        self.name = f"policy:{getattr(policy, 'name', type(policy).__name__)}"
+
+    def reset(self, env: BatchLifelongEnv) -> None:
+        self.observer = LifelongObserver(getattr(self.policy, "border", "wall"))
+        self.observer.reset(env.obstacles, env.goals)
+        self.state = new_decision_state(self.policy, env.B, env.N)
+        self.rng = np.random.default_rng(self.seed)
+        self._first = True
+
+    def act(self, env: BatchLifelongEnv) -> np.ndarray:
+        if not self._first:
+            for b in range(env.B):
+                ch = np.flatnonzero(env.goal_changed[b])
+                self.observer.retarget(env.obstacles[b], b, ch, env.goals[b, ch])
+                if self.state is not None and len(ch):
+                    tie = self.state.tie[b, ch]
+                    ok = ~np.isnan(tie)
+                    self.state.priorities[b, ch[ok]] = tie[ok]  # PIBT's rule: back to the tie-break on arrival
+        self._first = False
+        obs = make_observation(self.observer, env.positions, env.prev_actions).flat()
+        joint = None
+        if self.state is not None:
+            joint = (env.positions, env.goals, env.obstacles, self.state, np.arange(env.B))
+        return decide(self.policy, obs, self.rng, env.B * env.N, joint).reshape(env.B, env.N)
+
+
+def make_solver(spec: str, seed: int = 0):
+    """``pibt`` or ``lacam[:W:H]`` -> a solver; InputError naming the spec when malformed."""
+    name, _, rest = spec.partition(":")
+    if name == "pibt" and not rest:
+        return PibtSolver(seed)
+    if name == "lacam":
+        parts = rest.split(":") if rest else []
+        if len(parts) not in (0, 2):
+            raise InputError(f"--solver {spec}: expected lacam or lacam:W:H")
+        try:
+            w, h = (int(parts[0]), int(parts[1])) if parts else (DEFAULT_WINDOW, DEFAULT_HORIZON)
+        except ValueError:
+            raise InputError(f"--solver {spec}: W and H must be integers") from None
+        return LacamSolver(w, h, seed=seed)
+    raise InputError(f"--solver {spec}: unknown lifelong solver (known: pibt, lacam[:W:H], or --policy CKPT)")
+
+
+__all__ = ["SOLVERS", "LacamSolver", "PibtCore", "PibtSolver", "PolicySolver", "distinct_targets", "make_solver"]
