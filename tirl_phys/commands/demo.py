@@ -11,7 +11,10 @@ from ..rollout import rollout
 from ..rules import default_max_steps
 
 NAME = "demo"
-HELP = "run a grid-world demo on a DHC benchmark case with greedy shortest-path agents"
+HELP = (
+    "show the grid world: greedy shortest-path agents on one DHC case, printed as a summary (not to be confused "
+    "with demos, which writes training data)"
+)
 
 
 def add_arguments(p) -> None:

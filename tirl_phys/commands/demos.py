@@ -8,7 +8,10 @@ from ..train.config import available_configs
 from ._options import add_ray_option
 
 NAME = "demos"
-HELP = "solve a config's random curriculum instances with ODrM* into .npz demo shards (resumable)"
+HELP = (
+    "write training data: expert demonstrations (plans of a config's curriculum instances by its demo_expert, "
+    "ODrM* by default) as .npz shards, resumable (demo, singular, is the grid-world showcase)"
+)
 
 
 def add_arguments(p) -> None:
