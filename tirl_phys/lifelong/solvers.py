@@ -113,6 +113,13 @@ class PibtCore:
         return nxt
 
 
+def _changed(env: BatchLifelongEnv, b: int, known: list[int]) -> np.ndarray:
+    """Robots of problem b whose goal changed in the last step or differs from ``known`` (flat cells)."""
+    W = env.shape[1]
+    flat = env.goals[b, :, 0] * W + env.goals[b, :, 1]
+    return np.flatnonzero(env.goal_changed[b] | (flat != np.asarray(known)))
+
+
 def _flat(pos: np.ndarray, W: int) -> list[int]:
     return (pos[:, 0] * W + pos[:, 1]).tolist()
 
@@ -143,7 +150,7 @@ class PibtSolver:
         W = env.shape[1]
         out = np.zeros((env.B, env.N), dtype=np.int64)
         for b, core in enumerate(self.cores):
-            ch = np.flatnonzero(env.goal_changed[b])
+            ch = _changed(env, b, core.goal)
             core.set_goals(ch, env.goals[b, ch])
             cur = _flat(env.positions[b], W)
             out[b] = _actions(cur, core.step(cur, env.held[b].tolist()), W)
@@ -238,7 +245,7 @@ class LacamSolver:
         W = env.shape[1]
         out = np.zeros((env.B, env.N), dtype=np.int64)
         for b, core in enumerate(self.cores):
-            ch = np.flatnonzero(env.goal_changed[b])
+            ch = _changed(env, b, core.goal)
             core.set_goals(ch, env.goals[b, ch])
             cur = _flat(env.positions[b], W)
             buf = self.buffers[b]
@@ -269,18 +276,17 @@ class PolicySolver:
         self.observer.reset(env.obstacles, env.goals)
         self.state = new_decision_state(self.policy, env.B, env.N)
         self.rng = np.random.default_rng(self.seed)
-        self._first = True
+        self._goals = env.goals.copy()
 
     def act(self, env: BatchLifelongEnv) -> np.ndarray:
-        if not self._first:
-            for b in range(env.B):
-                ch = np.flatnonzero(env.goal_changed[b])
-                self.observer.retarget(env.obstacles[b], b, ch, env.goals[b, ch])
-                if self.state is not None and len(ch):
-                    tie = self.state.tie[b, ch]
-                    ok = ~np.isnan(tie)
-                    self.state.priorities[b, ch[ok]] = tie[ok]  # PIBT's rule: back to the tie-break on arrival
-        self._first = False
+        for b in range(env.B):
+            ch = np.flatnonzero(env.goal_changed[b] | np.any(env.goals[b] != self._goals[b], axis=-1))
+            self.observer.retarget(env.obstacles[b], b, ch, env.goals[b, ch])
+            if self.state is not None and len(ch):
+                tie = self.state.tie[b, ch]
+                ok = ~np.isnan(tie)
+                self.state.priorities[b, ch[ok]] = tie[ok]  # PIBT's rule: back to the tie-break on arrival
+        self._goals = env.goals.copy()
         obs = make_observation(self.observer, env.positions, env.prev_actions).flat()
         joint = None
         if self.state is not None:
