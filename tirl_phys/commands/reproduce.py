@@ -53,6 +53,13 @@ def add_arguments(p) -> None:
     add_video_options(p)
     add_shield_options(p)
     add_fleet_options(p)
+    p.add_argument(
+        "--safety",
+        choices=("on", "off"),
+        default="off",
+        help="the safety layer (docs/safety.md); default off: the committed reference runs were recorded without "
+        "it, and reproduce reproduces them (simulate and validate default to on with --executor adg)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -106,6 +113,7 @@ def run(args) -> int:
         executor=executor,
         fleet=fleet,
         thresholds=thresholds,
+        safety=args.safety,
     )
     print(summary(rep))
     return 0 if rep.ok else 1

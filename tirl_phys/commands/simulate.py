@@ -21,6 +21,7 @@ from ._options import (
     policy_from_args,
     video_options,
 )
+from ._safety import add_safety_options, obstacle_spec, safety_mode
 
 NAME = "simulate"
 HELP = (
@@ -74,6 +75,7 @@ def add_arguments(p) -> None:
     )
     add_shield_options(p)
     add_fleet_options(p)
+    add_safety_options(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -151,6 +153,8 @@ def run(args) -> int:
         fleet=fleet,
         thresholds=thresholds,
         settings=settings,
+        safety=safety_mode(args, executor),
+        obstacles=obstacle_spec(args),
     )
     print(run.audit.verdict())
     o = run.trace.info.get("orca")

@@ -29,6 +29,7 @@ from ..scenario import Scenario
 from .audit import Audit, audit, write_run
 from .executors import DEFAULT_EXECUTOR, ExecutorConfig, grid_reference, make_executor  # noqa: F401  (grid_reference: old path)
 from .margins import Thresholds
+from .safety import attach as attach_safety
 from .trace import PhysicsTrace
 
 VIDEO = "video.mp4"
@@ -93,6 +94,8 @@ def run_physics(
     fleet=None,
     thresholds: Thresholds | None = None,
     settings=None,
+    safety: str = "off",
+    obstacles=None,
 ) -> PhysicsRun:
     """Run ``scenario`` in physics with ``policy`` (PolicyLike; closed loop) or ``plan`` and write the run folder.
 
@@ -102,7 +105,8 @@ def run_physics(
     ``executor``: a name of :data:`~.executors.EXECUTORS` ("adg", the default, "lockstep" or "orca", which
     takes neither a policy nor a plan); ``settings``: that executor's own settings (AdgSettings, OrcaConfig);
     ``fleet``: a sampled :class:`~tirl_phys.physics.fleet.Fleet` (None: ideal robots); ``thresholds``: the
-    audit's margins.
+    audit's margins.  ``safety``: the safety layer, "on" or "off" (:mod:`.safety`); ``obstacles``: an
+    :class:`~.obstacles.ObstacleSpec` of unplanned obstacles (sampled with the fleet's seed).
     """
     if video:
         from . import gl
@@ -110,6 +114,8 @@ def run_physics(
         gl.require()  # fail before minutes of simulation, not after
     t0, c0 = time.perf_counter(), time.process_time()
     ex = make_executor(executor, scenario, config, fleet=fleet, settings=settings)
+    drops = obstacles.sample(scenario, fleet.seed if fleet is not None else 0) if obstacles is not None else ()
+    attach_safety(ex, safety, drops=drops, seed=fleet.seed if fleet is not None else 0)
     trace = ex.run(policy=policy, plan=plan, seed=seed, max_steps=max_steps, progress=progress)
     reference = ex.reference(trace, policy=policy, plan=plan, seed=seed)
     timings = {"physics_s": time.perf_counter() - t0, "physics_cpu_s": time.process_time() - c0}

@@ -553,6 +553,49 @@ def nominal_lag(fleet, num_robots: int, control_dt: float) -> np.ndarray:
     return np.rint(lat / control_dt).astype(np.int64)
 
 
+def stop_cause(event: dict) -> str:
+    """The category a stop or fault event counts under in reports: robot, shelf, wall, unplanned obstacle, or the
+    fault's kind (following_error, wheel_slip, navigation_fault, stuck)."""
+    if event["kind"] != "protective_stop":
+        return event["kind"]
+    c = str(event["cause"])
+    return "robot" if c.startswith("robot") else "unplanned obstacle" if c.startswith("unplanned") else c
+
+
+def safety_columns(info: dict | None) -> dict:
+    """A campaign record's safety columns from ``trace.info["safety"]`` ({} without a safety layer, so records of
+    runs without one stay as they were)."""
+    if not info or info.get("mode") != "on":
+        return {}
+    s = info["summary"]
+    causes: dict[str, int] = {}
+    for e in info["events"]:
+        if e["kind"] in ("protective_stop", "following_error", "wheel_slip", "navigation_fault", "stuck"):
+            k = stop_cause(e)
+            causes[k] = causes.get(k, 0) + 1
+    return {
+        "safety": "on",
+        "protective_stops": s["protective_stop"]["count"],
+        "slowdowns": s["slowdown"]["count"],
+        "following_errors": s["following_error"]["count"],
+        "wheel_slips": s["wheel_slip"]["count"],
+        "navigation_faults": s["navigation_fault"]["count"],
+        "stuck": s["stuck"]["count"],
+        "stop_time_s": round(s["protective_stop"]["time_s"], 3),
+        "slowdown_time_s": round(s["slowdown"]["time_s"], 3),
+        "stop_causes": dict(sorted(causes.items())),
+        "unplanned_min_clearance": info.get("unplanned_min_clearance"),
+        "safety_wall_s": info.get("safety_wall_s"),
+    }
+
+
+def default_mode(executor: str) -> str:
+    """``--safety``'s default: on wherever the executor can delay one robot while the others go on (adg), off for
+    the executors that cannot (lockstep's global phases, orca's velocity obstacles): a safety engineer would not
+    run a fleet without its safety functions, and where they cannot act the run must say so (``off``)."""
+    return "on" if executor == "adg" else "off"
+
+
 def attach(executor, mode: str = "on", spec: SafetySpec | None = None, drops=(), seed: int = 0):
     """Give ``executor`` its safety layer (``mode`` on) or none (off: today's executor, bit for bit); returns it."""
     if mode not in SAFETY_MODES:
@@ -598,6 +641,9 @@ __all__ = [
     "SafetyLayer",
     "SafetySpec",
     "attach",
+    "default_mode",
+    "safety_columns",
+    "stop_cause",
     "nominal_lag",
     "Scanner",
     "field_hits",
