@@ -348,3 +348,21 @@ def test_bench_vda5050_smoke(capsys):
     assert r["vehicles"] == 4 and r["invalid_messages"] == 0 and r["missed_updates"] == 0
     assert r["state"]["count"] > 0 and r["visualization"]["count"] > 0 and r["moves_done"] > 0
     assert r["twin_exit"] in (0, 1)
+
+
+def test_init_position_accepts_what_the_sensors_see(broker, tmp_path):
+    tw = Twin(broker, LINE, tmp_path)
+    try:
+        wait_for(tw.last_state)
+        x, y = xy((0, 0))
+        ok = M.instant_action("initPosition", "i1", {"x": x + 0.01, "y": y, "theta": 0.0, "mapId": "line",
+                                                     "lastNodeId": "home"})  # fmt: skip
+        far = M.instant_action("initPosition", "i2", {"x": x + 2.0, "y": y, "theta": 0.0, "mapId": "line",
+                                                      "lastNodeId": "nowhere"})  # fmt: skip
+        tw.send("instantActions", tw.instant(ok, far))
+        s = wait_for(lambda: (s := tw.last_state()) and "i2" in statuses(s) and s)
+        assert statuses(s) == {"i1": "FINISHED", "i2": "FAILED"}
+        assert s["lastNodeId"] == "home" and s["errors"][0]["errorType"] == "initPositionError"
+        assert abs(s["agvPosition"]["x"] - x) < 0.02  # ground-truth localisation: the pose is what it was
+    finally:
+        tw.close()

@@ -3,7 +3,7 @@
 :class:`OrderBook` turns a :class:`~tirl_phys.plan.Plan` into one order per robot: its cells (waits removed)
 as nodes ``r{row}c{col}`` (sequenceIds 0, 2, 4, ...; edges 1, 3, ...) in the map frame of
 :mod:`tirl_phys.frames`.  Which nodes are *released* (the base) follows the plan's Action Dependency Graph
-(:class:`~tirl_phys.physics.adg.ActionDependencyGraph`, the ``adg`` executor's): robot i's move into cell c
+(:class:`~tirl_phys.physics.executors.ActionDependencyGraph`, the ``adg`` executor's): robot i's move into cell c
 is released once every robot j that occupies c earlier in the plan has *traversed the node after c* (its
 state's ``lastNodeSequenceId``), so i never holds a cell another robot still has to leave; a rotation cycle's
 moves are released together.  Everything else is the horizon (``released: false``), sent so a vehicle
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..physics.adg import ActionDependencyGraph
+from ..physics.executors import ActionDependencyGraph
 from ..plan import Plan
 from ..scenario import Scenario
 from .messages import DEFAULT_MANUFACTURER, Headers, order_graph, order_message, outgoing

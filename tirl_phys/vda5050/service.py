@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from ..atomic import write_text_atomic
-from ..physics.executor import ExecutorConfig
+from ..physics.executors import ExecutorConfig
 from ..physics.run import finish_run
 from .broker import BrokerAddress, LocalBroker
 from .messages import split_topic

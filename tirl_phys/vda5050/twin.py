@@ -1,6 +1,6 @@
 """The vehicle side: every AGV of the MuJoCo scene is a VDA 5050 vehicle driven by its orders, in real time.
 
-:class:`TwinExecutor` is an :class:`~tirl_phys.physics.executor.Executor` (same scene, contacts, safety monitor,
+:class:`TwinExecutor` is an :class:`~tirl_phys.physics.executors.Executor` (same scene, contacts, safety monitor,
 fleet, localisation, controller and trace) whose robots are not stepped by a plan but by their own
 :class:`~.vehicle.VehicleLogic`: per control period each robot runs
 
@@ -32,7 +32,7 @@ from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
 from ..errors import InputError
 from ..frames import world_to_cell
 from ..physics.control import wrap_angle
-from ..physics.executor import Executor, ExecutorConfig
+from ..physics.executors import Executor, ExecutorConfig
 from ..physics.motion import Limits, min_duration, profile
 from ..plan import Plan
 from ..rules import action_between
