@@ -53,7 +53,9 @@ def run(args) -> int:
     from ..vda5050.master import Dispatcher
     from ..vda5050.orders import OrderBook
     from ..vda5050.transport import TrafficLog
+    from ._options import video_options
 
+    size, speed = video_options(args)
     sc = Scenario.load(args.scenario)
     address = parse_broker(args.broker)
     if address is None and args.out is None:
@@ -89,6 +91,7 @@ def run(args) -> int:
                 try:
                     twin_box["run"] = run_twin(sc, out / "twin", address, twin_config(args, exit_when_idle=None),
                                                fleet=fleet, thresholds=thresholds, progress=False,
+                                               video=args.video, rerun=args.rerun, size=size, speed=speed,
                                                on_ready=lambda _a: ready.set(), stop=stop)  # fmt: skip
                 except BaseException as exc:  # reported by the main thread
                     twin_box["error"] = exc

@@ -40,6 +40,9 @@ def add_twin_options(p) -> None:
         metavar="S",
         help="state period while driving, wall seconds (default 1; always on events, and >= every 30 s)",
     )
+    p.add_argument("--video", action="store_true", help="also render video.mp4 into the run folder")
+    add_video_options(p)
+    p.add_argument("--rerun", action="store_true", help="also write the rerun recording recording.rrd")
 
 
 def twin_config(args, exit_when_idle=None, time_limit=None):
@@ -72,9 +75,6 @@ def add_arguments(p) -> None:
                    help="stop once every vehicle finished its orders and nothing arrived for S seconds")  # fmt: skip
     p.add_argument("--time-limit", type=float, default=None, metavar="S", help="stop after S wall seconds")
     p.add_argument("--out", required=True, metavar="DIR", help="run folder (written when the twin stops)")
-    p.add_argument("--video", action="store_true", help="also render DIR/video.mp4")
-    add_video_options(p)
-    p.add_argument("--rerun", action="store_true", help="also write the rerun recording DIR/recording.rrd")
     p.add_argument("--no-progress", action="store_true", help="no progress output")
 
 
