@@ -6,6 +6,8 @@ from __future__ import annotations
 from .. import policy_loader
 from ..baselines import BASELINES
 from ..errors import InputError
+from ..physics.fleet import resolve
+from ..physics.margins import Thresholds
 from ..physics.video_limits import check_video_size
 from ..shield import ORDERS, SHIELD_NOTE, shielded
 
@@ -82,6 +84,7 @@ load_policy = policy_from_args  # its old name (audit): tirl_phys.policy_loader.
 
 def add_fleet_options(p, fleet_default: str = "ideal") -> None:
     """``--executor``, ``--fleet``, ``--fleet-seed``, ``--thresholds`` (``simulate``, ``reproduce``)."""
+    # lazy: the executors import mujoco; eval, train and demos use this module too
     from ..physics.executors import DEFAULT_EXECUTOR, help_text
 
     p.add_argument(
@@ -93,7 +96,8 @@ def add_fleet_options(p, fleet_default: str = "ideal") -> None:
         "--fleet",
         default=fleet_default,
         metavar="PRESET|FILE",
-        help=f"fleet model: ideal, realistic, harsh or a JSON file (default {fleet_default})",
+        help=f"fleet model: ideal, realistic, harsh or a JSON file (default {fleet_default}: one run of the nominal "
+        "robots; validate, a Monte-Carlo campaign, defaults to realistic)",
     )
     p.add_argument("--fleet-seed", type=int, default=0, help="seed of the fleet's per-robot draws (default 0)")
     p.add_argument("--thresholds", metavar="FILE", default=None, help="audit thresholds JSON (default: built in)")
@@ -101,9 +105,7 @@ def add_fleet_options(p, fleet_default: str = "ideal") -> None:
 
 def fleet_options(args, num_robots: int):
     """(executor name, Fleet, Thresholds) from the parsed options; InputError naming the field."""
-    from ..physics.executors import executor_info
-    from ..physics.fleet import resolve
-    from ..physics.margins import Thresholds
+    from ..physics.executors import executor_info  # lazy: mujoco, as in add_fleet_options
 
     executor_info(args.executor, "--executor")  # InputError naming the known executors
     fleet = resolve(args.fleet).sample(num_robots, args.fleet_seed)

@@ -157,6 +157,11 @@ def run(args) -> int:
         obstacles=obstacle_spec(args),
     )
     print(run.audit.verdict())
+    sim, wall = run.trace.duration, run.timings["physics_s"]
+    print(
+        f"executor {executor}, fleet {args.fleet}{' (the default)' if args.fleet == 'ideal' else ''}: "
+        f"{sim:.1f} s simulated in {wall:.1f} s wall, real-time factor {sim / max(wall, 1e-9):.1f}x"
+    )
     o = run.trace.info.get("orca")
     if o is not None:
         print(

@@ -257,11 +257,54 @@ def margin_events(trace: PhysicsTrace, thresholds: Thresholds) -> list[dict]:
 def audit(trace: PhysicsTrace, reference_plan: Plan | None = None, thresholds: Thresholds | None = None) -> Audit:
     """Check ``trace``; ``reference_plan``: the grid rollout of the same policy/seed, or the plan that was executed."""
     sc = trace.scenario
-    names = list(trace.robot_names)
-    issues: list[str] = []
+    issues: list[str] = []  # every check appends its reasons, in the order below
     thresholds = thresholds or Thresholds()
+    contacts, collided = _contacts(trace, issues)
+    clearance = _clearance(trace, issues, contacts["robot_robot"] > 0)
+    tracking, settling = _tracking(trace)
+    discrete, seq_state = _discrete(trace, reference_plan, issues)
+    if trace.failure:
+        issues.append(f"run stopped: {trace.failure}")
+    measured, records = _margins(trace, thresholds, clearance["min"], tracking, settling, issues)
+    events = margin_events(trace, thresholds)
+    collided = collided or (clearance["min"] is not None and clearance["min"] <= 0)
+    grade = VERDICTS[2] if collided else (VERDICTS[1] if issues else VERDICTS[0])
+    clean = not issues
+    report = {
+        "version": AUDIT_VERSION,
+        "verdict": grade,
+        "clean": clean,
+        "success": bool(trace.success),
+        "mode": trace.mode,
+        "failure": trace.failure,
+        "scenario": {
+            "name": sc.name,
+            "shape": list(sc.shape),
+            "num_robots": trace.num_robots,
+            "cell_size": sc.cell_size,
+        },
+        "steps": trace.plan.horizon,
+        "sim_time": trace.duration,
+        "contacts": contacts,
+        "clearance": clearance,
+        "tracking": tracking,
+        "settling": settling,
+        "discrete": discrete,
+        "joint_moves": _joint_move_report(trace),
+        "thresholds": records,
+        "threshold_config": thresholds.to_dict(),
+        "measured": measured,
+        "margin_events": events,
+        "sequences": seq_state,
+        "issues": list(issues),
+    }
+    return Audit(
+        clean=clean, success=bool(trace.success), report=report, issues=tuple(issues), reference=reference_plan
+    )
 
-    # continuous: contacts
+
+def _contacts(trace: PhysicsTrace, issues: list[str]) -> tuple[dict, bool]:
+    """The contacts section and whether any contact happened; the deepest of each kind is an issue."""
     rr = [c for c in trace.contacts if c.kind == "robot-robot"]
     ro = [c for c in trace.contacts if c.kind == "robot-obstacle"]
     for kind, evs in (("robot-robot", rr), ("robot-obstacle", ro)):
@@ -271,11 +314,20 @@ def audit(trace: PhysicsTrace, reference_plan: Plan | None = None, thresholds: T
                 f"{len(evs)} {kind} contact(s), deepest {e.depth * 1000:.1f} mm at t={e.time:.2f} s "
                 f"(step {e.step}, {e.body_a} - {e.body_b})"
             )
-    max_depth = max((c.depth for c in trace.contacts), default=0.0)
+    section = {
+        "robot_robot": len(rr),
+        "robot_obstacle": len(ro),
+        "max_depth": float(max((c.depth for c in trace.contacts), default=0.0)),
+        "events": [c.to_dict() for c in trace.contacts],
+    }
+    return section, bool(rr or ro)
 
-    # continuous: clearance (the pair is recomputed at the worst sample)
+
+def _clearance(trace: PhysicsTrace, issues: list[str], robot_contact: bool) -> dict:
+    """The smallest robot-robot clearance of the run (the pair is recomputed at the worst sample)."""
     clearance: dict = {"min": None, "time": None, "step": None, "robots": []}
     if trace.num_robots > 1 and len(trace.clearance):
+        names = list(trace.robot_names)
         k = int(np.argmin(trace.clearance))
         i, j = (int(x) for x in trace.clearance_pair[k])
         if i < 0:  # a trace without the monitor's pairs: recompute at the sample
@@ -286,17 +338,35 @@ def audit(trace: PhysicsTrace, reference_plan: Plan | None = None, thresholds: T
             "step": int(trace.step[k]),
             "robots": [names[i], names[j]],
         }
-        if trace.clearance[k] <= 0 and not rr:
+        if trace.clearance[k] <= 0 and not robot_contact:
             issues.append(f"robot footprints overlap by {-trace.clearance[k] * 1000:.1f} mm at t={trace.time[k]:.2f} s")
+    return clearance
 
-    # continuous: tracking and settling
+
+def _tracking(trace: PhysicsTrace) -> tuple[dict, dict]:
+    """The tracking-error and settling sections."""
     te = trace.track_error
     tmax = te.max(axis=0) if len(te) else np.zeros(trace.num_robots)
     trms = np.sqrt((te**2).mean(axis=0)) if len(te) else np.zeros(trace.num_robots)
     st = np.asarray(trace.settle_time, dtype=np.float64)
-    unsettled = [int(t) for t in trace.info.get("unsettled_steps", [])]
+    tracking = {
+        "max": [float(v) for v in tmax],
+        "rms": [float(v) for v in trms],
+        "max_overall": float(tmax.max(initial=0.0)),
+        "robots": list(trace.robot_names),
+    }
+    settling = {
+        "max": float(st.max(initial=0.0)),
+        "mean": float(st.mean()) if len(st) else 0.0,
+        "per_step": [float(v) for v in st],
+        "unsettled_steps": [int(t) for t in trace.info.get("unsettled_steps", [])],
+    }
+    return tracking, settling
 
-    # discrete
+
+def _discrete(trace: PhysicsTrace, reference_plan: Plan | None, issues: list[str]) -> tuple[dict, str]:
+    """The grid checks of the executed cells (conflicts, the step rules, the reference) and the sequences state."""
+    sc = trace.scenario
     conflicts = discrete_conflicts(trace.plan, sc.obstacles)
     mismatches = rule_mismatches(trace.plan, sc.obstacles, sc.goals)
     for c in conflicts[:3]:
@@ -334,16 +404,26 @@ def audit(trace: PhysicsTrace, reference_plan: Plan | None = None, thresholds: T
         seq_state = "identical" if not bad_seq else "different"
         if bad_seq and diff is None:
             issues.append(f"robot {bad_seq[0]} visited other cells than the reference")
-    if trace.failure:
-        issues.append(f"run stopped: {trace.failure}")
+    section = {
+        "conflicts": conflicts,
+        "rule_mismatches": mismatches,
+        "reference": ref_state,
+        "first_difference": diff,
+        "reference_conflicts": ref_conflicts,
+    }
+    return section, seq_state
 
-    # safety margins: every threshold against the measured value (continuous monitor, every physics step)
+
+def _margins(trace: PhysicsTrace, thresholds: Thresholds, min_clear, tracking: dict, settling: dict,
+             issues: list[str]) -> tuple[dict, list[dict]]:  # fmt: skip
+    """Every threshold against the measured value (continuous monitor, every physics step): (measured, records)."""
     oc = np.asarray(trace.obstacle_clearance, dtype=np.float64)
+    n_settle = len(settling["per_step"])
     measured = {
-        "min_clearance": clearance["min"],
+        "min_clearance": min_clear,
         "min_obstacle_clearance": float(oc.min()) if len(oc) and np.isfinite(oc.min()) else None,
-        "max_tracking_error": float(tmax.max(initial=0.0)),
-        "unsettled_fraction": len(unsettled) / len(st) if len(st) else 0.0,
+        "max_tracking_error": tracking["max_overall"],
+        "unsettled_fraction": len(settling["unsettled_steps"]) / n_settle if n_settle else 0.0,
         "max_tilt": float(np.max(trace.tilt, initial=0.0)),
         "max_wheel_slip": float(np.max(trace.slip, initial=0.0)),
     }
@@ -351,75 +431,22 @@ def audit(trace: PhysicsTrace, reference_plan: Plan | None = None, thresholds: T
     for rec, line in zip(records, describe(records)):
         if not rec["ok"]:
             issues.append(f"margin: {line}")
-    events = margin_events(trace, thresholds)
-    collided = bool(rr or ro) or (clearance["min"] is not None and clearance["min"] <= 0)
-    grade = VERDICTS[2] if collided else (VERDICTS[1] if issues else VERDICTS[0])
+    return measured, records
 
-    # joint moves whose safety depends on the footprint, and the clearance they actually had
+
+def _joint_move_report(trace: PhysicsTrace) -> dict:
+    """Joint moves whose safety depends on the footprint, and the clearance they actually had."""
     moves = joint_moves(trace.plan)
     tight_steps = sorted({m["step"] for m in moves if m["kind"] != "straight"})
     in_tight = np.isin(trace.step, tight_steps)
     tight_clearance = float(trace.clearance[in_tight].min()) if in_tight.any() else None
-
-    clean = not issues
-    report = {
-        "version": AUDIT_VERSION,
-        "verdict": grade,
-        "clean": clean,
-        "success": bool(trace.success),
-        "mode": trace.mode,
-        "failure": trace.failure,
-        "scenario": {
-            "name": sc.name,
-            "shape": list(sc.shape),
-            "num_robots": trace.num_robots,
-            "cell_size": sc.cell_size,
-        },
-        "steps": trace.plan.horizon,
-        "sim_time": trace.duration,
-        "contacts": {
-            "robot_robot": len(rr),
-            "robot_obstacle": len(ro),
-            "max_depth": float(max_depth),
-            "events": [c.to_dict() for c in trace.contacts],
-        },
-        "clearance": clearance,
-        "tracking": {
-            "max": [float(v) for v in tmax],
-            "rms": [float(v) for v in trms],
-            "max_overall": float(tmax.max(initial=0.0)),
-            "robots": names,
-        },
-        "settling": {
-            "max": float(st.max(initial=0.0)),
-            "mean": float(st.mean()) if len(st) else 0.0,
-            "per_step": [float(v) for v in st],
-            "unsettled_steps": unsettled,
-        },
-        "discrete": {
-            "conflicts": conflicts,
-            "rule_mismatches": mismatches,
-            "reference": ref_state,
-            "first_difference": diff,
-            "reference_conflicts": ref_conflicts,
-        },
-        "joint_moves": {
-            "straight_follows": sum(m["kind"] == "straight" for m in moves),
-            "right_angle_follows": sum(m["kind"] == "right-angle" for m in moves),
-            "rotation_cycles": sum(m["kind"] == "rotation" for m in moves),
-            "min_clearance_in_right_angle_steps": tight_clearance,
-            "events": moves,
-        },
-        "thresholds": records,
-        "threshold_config": thresholds.to_dict(),
-        "measured": measured,
-        "margin_events": events,
-        "sequences": seq_state,
-        "issues": list(issues),
+    return {
+        "straight_follows": sum(m["kind"] == "straight" for m in moves),
+        "right_angle_follows": sum(m["kind"] == "right-angle" for m in moves),
+        "rotation_cycles": sum(m["kind"] == "rotation" for m in moves),
+        "min_clearance_in_right_angle_steps": tight_clearance,
+        "events": moves,
     }
-    return Audit(
-        clean=clean, success=bool(trace.success), report=report, issues=tuple(issues), reference=reference_plan
-    )
 
 
 def _footprint(trace: PhysicsTrace) -> tuple[float, float]:

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,7 +52,52 @@ _PER_ROBOT = (
     "pause_probability",
     "pause_duration",
 )  # what a "robots" entry may fix
-FAULT_KINDS = ("slow", "weak_motor", "high_latency", "low_friction", "skew", "pause")
+
+
+@dataclass(frozen=True)
+class FaultKind:
+    """One kind of fleet imperfection, declared once (a new fault is one entry of :data:`FAULTS` and its test).
+
+    name: what a campaign's "verdicts per fault kind" calls it; sampling: the spec fields that draw it;
+    acts: where it acts on the robots; attribution: when a run counts under it; present: the robots of a
+    sampled :class:`Fleet` that have it, bool[N] (None: an event, counted by the executor when it happens,
+    under ``trace.info[event]``); example: spec fields that give every robot the fault (its test)."""
+
+    name: str
+    sampling: str
+    acts: str
+    attribution: str
+    present: Callable[[Fleet], np.ndarray] | None
+    example: dict
+    event: str | None = None
+
+
+#: Every fault kind; a run counts under each kind its fleet has (``present``) or its executor saw (``event``).
+FAULTS: tuple[FaultKind, ...] = (
+    FaultKind("slow", "slow_probability, slow_scale", "the robot's own limits (executors: Fleet.limit_scale)",
+              "a degraded robot was drawn", lambda f: f.slow, {"slow_probability": 1.0}),
+    FaultKind("weak_motor", "motor_scale", "the wheel servos' kv and forcerange (apply_fleet)",
+              "a servo below 90% strength", lambda f: f.motor_scale < 0.9, {"motor_scale": 0.8}),
+    FaultKind("high_latency", "latency", "the actuation delay line of the wheel commands (executors)",
+              "an actuation delay above 50 ms", lambda f: f.latency > 0.05, {"latency": 0.1}),
+    FaultKind("low_friction", "friction", "the wheel-floor sliding friction (apply_fleet)",
+              "a wheel-floor coefficient below 0.7",
+              lambda f: np.zeros(f.num_robots, bool) if f.friction is None else f.friction < 0.7, {"friction": 0.5}),
+    FaultKind("skew", "start_skew", "each move's start delay (executors: Fleet.delays)",
+              "a start skew above 50 ms possible", lambda f: f.start_skew[:, 1] > 0.05, {"start_skew": [0.0, 0.2]}),
+    FaultKind("pause", "pause_probability, pause_duration", "a halt before a move (executors: Fleet.delays)",
+              "a pause happened in the run", None, {"pause_probability": 1.0, "pause_duration": 0.5},
+              event="pauses"),
+)  # fmt: skip
+FAULT_KINDS = tuple(k.name for k in FAULTS)
+
+
+def run_faults(info: dict) -> list[str]:
+    """The fault kinds of one run from its trace's info: the sampled fleet's (``info["fleet"]["faults"]``, so
+    the fleet is not sampled again) and the events its executor counted (``info["pauses"]``, ...)."""
+    fleet = info.get("fleet") or {}
+    seen = set(fleet.get("faults", ())) | {k.name for k in FAULTS if k.event and info.get(k.event)}
+    return [k.name for k in FAULTS if k.name in seen]
 
 
 def _range(value, field: str, where: str) -> tuple[float, float]:
@@ -319,24 +365,9 @@ class Fleet:
         return np.random.default_rng([self.seed, 0xF1EE7, code])
 
     def faults(self) -> list[str]:
-        """The notable imperfections of this run's robots (for 'verdict counts per fault kind'); [] when none.
-
-        slow: a degraded robot (slow_probability); weak_motor: a servo below 90% strength; high_latency: a
-        delay above 50 ms; low_friction: a wheel-floor coefficient below 0.7; skew: a start skew above
-        50 ms possible.  (Pauses are counted by the executor when they happen: the run record adds "pause".)
-        """
-        out = []
-        if self.slow.any():
-            out.append("slow")
-        if np.any(self.motor_scale < 0.9):
-            out.append("weak_motor")
-        if np.any(self.latency > 0.05):
-            out.append("high_latency")
-        if self.friction is not None and np.nanmin(self.friction) < 0.7:
-            out.append("low_friction")
-        if np.any(self.start_skew[:, 1] > 0.05):
-            out.append("skew")
-        return out
+        """The sampled fault kinds of :data:`FAULTS` this run's robots have (events such as pauses are counted by
+        the executor when they happen: :func:`run_faults`); [] when none."""
+        return [k.name for k in FAULTS if k.present is not None and bool(np.any(k.present(self)))]
 
     def to_dict(self) -> dict:
         return {

@@ -100,3 +100,10 @@ def describe(records: list[dict]) -> list[str]:
         value = "n/a" if v is None else f"{v * scale:.1f}"
         lines.append(f"{name} {value} {op} {rec['limit'] * scale:.1f} {shown} {'ok' if rec['ok'] else 'BROKEN'}")
     return lines
+
+
+def limits_text(thresholds: Thresholds) -> str:
+    """'min_clearance 10.0 mm, ..., max_tilt 5.0 deg': every limit in the units the tables show."""
+    return ", ".join(
+        f"{name} {getattr(thresholds, name) * scale:.1f} {shown}" for name, _, _, _, scale, shown in CHECKS
+    )

@@ -170,7 +170,7 @@ class AdgExecutor(GridExecutor):
     def run_plan(self, plan: Plan, progress: bool = False):
         self._check_plan(plan)
         graph = ActionDependencyGraph.from_plan(plan)
-        self._reset(progress, graph.num_moves)
+        self._reset(progress, graph.num_moves, unit="move")
         self._merge_saved = 0.0
         self._merged = 0
         reached = self._run_graph(graph, plan.positions[0], self.settings.merge, plan_mode=True)
@@ -226,266 +226,10 @@ class AdgExecutor(GridExecutor):
     # ------------------------------------------------------------------ the engine
     def _run_graph(self, graph: ActionDependencyGraph, cells: np.ndarray, merge: bool, plan_mode: bool) -> list[list]:
         """Run every robot through its moves; returns per robot the cell each move reached (None: not done)."""
-        cfg, sc, fl, st = self.config, self.scenario, self.fleet, self.settings
-        N, dt, sub = self._N, cfg.sim_dt, cfg.substeps  # profiles are sampled every physics step
-        c = sc.cell_size
-        lin, ang = cfg.linear_limits(), cfg.angular_limits()
-        scale = fl.limit_scale if fl is not None else np.ones(N)
-        lin_i = [_scaled(lin, float(k)) for k in scale]
-        ang_i = [_scaled(ang, float(k)) for k in scale]
-        moves = graph.moves
-        reached: list[list] = [[None] * len(m) for m in moves]
-        nxt = np.zeros(N, dtype=np.int64)  # next move to start (during a move: its first move)
-        run_end = np.full(N, -1, dtype=np.int64)  # last move covered by the current profile
-        phase = np.full(N, IDLE)
-        until = np.zeros(N)
-        yaw = self._yaw.copy()
-        home = cell_to_world(np.asarray(cells), sc.shape, c)
-        hold = np.concatenate([home, yaw[:, None]], axis=1)  # [N, 3] reference while not moving
-        prof: list = [None] * N  # (ref float[J, 3], vel float[J, 2], start clock)
-        gate_ok: set[tuple[int, int]] = set()  # latched dependencies (robot, move) whose deps are met
-        radius = self.agv.circumradius
-        hl, hw = self.agv.half_length, self.agv.half_width
-        tick = 0
-        # each robot's reference time in physics steps: it runs slower while a safety function limits the robot
-        # and stops while it is stopped (a stopped robot is a delayed one); without a safety layer: sub per tick
-        clock = np.zeros(N)
-        layer = self.safety if self.safety is not None and self.safety.enabled else None
-        last_progress = float(self.data.time)
-        settle_t0 = np.zeros(N)
+        return GraphRun(self, graph, cells, merge, plan_mode).run()
 
-        def dep_met(i: int, k: int) -> bool:
-            if (i, k) in gate_ok:
-                return True
-            mv = moves[i][k]
-            centre = cell_to_world(np.array(mv.dst), sc.shape, c)
-            est = self._sensed()
-            for j, L in mv.deps:
-                if L < 0:
-                    return False  # j never leaves (illegal plan): the deadlock check reports it
-                if nxt[j] > L:
-                    continue  # j finished the move out of c (and settled beyond it)
-                if not (phase[j] in (MOVE, SETTLE) and nxt[j] <= L <= run_end[j]):
-                    return False
-                lm = moves[j][L]
-                u = cell_to_world(np.array(lm.dst), sc.shape, c) - centre  # j's direction of travel
-                rel = est[j, :2] - centre
-                if rel @ u <= 0:
-                    return False  # not yet past c's centre
-                # distance from j's footprint to the disc robot i sweeps on c
-                cth, sth = math.cos(est[j, 2]), math.sin(est[j, 2])
-                lx, ly = -(cth * rel[0] + sth * rel[1]), sth * rel[0] - cth * rel[1]  # c's centre in j's frame
-                gap = math.hypot(max(abs(lx) - hl, 0.0), max(abs(ly) - hw, 0.0)) - radius
-                if gap < st.safety_distance:
-                    return False
-            gate_ok.add((i, k))
-            return True
-
-        def group_ready(g: int) -> bool:
-            return all(phase[r] == GATE and nxt[r] == k and dep_met(r, k) for r, k in graph.groups[g])
-
-        def start_move(i: int, k0: int, k1: int, duration: float | None = None) -> None:
-            nonlocal tick
-            mv0, mv1 = moves[i][k0], moves[i][k1]
-            a0 = cell_to_world(np.array(mv0.src), sc.shape, c)
-            a1 = cell_to_world(np.array(mv1.dst), sc.shape, c)
-            dist = (k1 - k0 + 1) * c
-            heading = ACTION_HEADING[mv0.action]
-            direction = 1.0 if abs(wrap_angle(heading - yaw[i])) < 0.75 * math.pi else -1.0
-            D = max(min_duration(dist, lin_i[i]), duration or 0.0)
-            p = profile(dist, lin_i[i], D, dt)
-            u = (a1 - a0) / dist
-            ref = np.empty((p.num_samples, 3))
-            ref[:, :2] = a0 + u * p.pos[:, None]
-            ref[:, 2] = yaw[i]
-            vel = np.zeros((p.num_samples, 2))
-            vel[:, 0] = p.vel * direction
-            prof[i] = (ref, vel, clock[i])
-            run_end[i] = k1
-            phase[i] = MOVE
-            if k1 > k0:
-                self._merged += k1 - k0
-                single = min_duration(c, lin_i[i])
-                self._merge_saved += (k1 - k0 + 1) * single - D
-
-        def start_turn_or_gate(i: int) -> None:
-            mv = moves[i][nxt[i]]
-            heading = ACTION_HEADING[mv.action]
-            delta = wrap_angle(heading - yaw[i])
-            if cfg.allow_reverse and abs(delta) > 0.75 * math.pi:
-                delta = 0.0
-            delta = round(delta / (math.pi / 2)) * (math.pi / 2)
-            if delta == 0:
-                phase[i] = GATE
-                return
-            p = profile(abs(delta), ang_i[i], min_duration(abs(delta), ang_i[i]), dt)
-            ref = np.repeat(hold[i][None], p.num_samples, axis=0)
-            ref[:, 2] = yaw[i] + math.copysign(1.0, delta) * p.pos
-            vel = np.zeros((p.num_samples, 2))
-            vel[:, 1] = math.copysign(1.0, delta) * p.vel
-            prof[i] = (ref, vel, clock[i])
-            yaw[i] = wrap_angle(yaw[i] + delta)
-            phase[i] = TURN
-
-        drawn: dict[int, tuple] = {}  # a delay drawn while merging, kept for the move it belongs to
-
-        def pauses_next(i: int) -> bool:
-            """Draw the next move's delays now: a pause ends the merged run (it is applied there)."""
-            d = fl.delays(self._events_rng, [i])
-            if d[1][0] > 0:
-                drawn[i] = d
-                return True
-            return False
-
-        zero = np.zeros((N, 2))
-
-        def refs(offset: int, ahead: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-            """Every robot's reference pose / velocity ``offset`` (+ ``ahead[i]``) physics steps into this period."""
-            ref_now, vel_now = hold.copy(), zero.copy()
-            for i in range(N):
-                if prof[i] is not None:
-                    ref, vel, t0 = prof[i]
-                    j = min(int(clock[i] - t0 + 1e-9) + offset + (0 if ahead is None else int(ahead[i])), len(ref) - 1)
-                    ref_now[i] = ref[j]
-                    vel_now[i] = vel[j]
-            return ref_now, vel_now
-
-        while True:
-            now = float(self.data.time)
-            est = self._sensed()
-            progressed = False
-            for i in range(N):
-                for _ in range(4):  # a few transitions per period (idle -> turn -> gate -> move)
-                    ph = phase[i]
-                    if ph == IDLE:
-                        if nxt[i] >= len(moves[i]):
-                            phase[i] = DONE
-                            break
-                        if fl is not None:
-                            skew, pause = drawn.pop(i, None) or fl.delays(self._events_rng, [i])
-                            self._pauses += int(pause[0] > 0)
-                            until[i] = now + float(skew[0] + pause[0])
-                            phase[i] = DELAY
-                        else:
-                            start_turn_or_gate(i)
-                        progressed = True
-                    elif ph == DELAY:
-                        if now + 1e-9 < until[i]:
-                            break
-                        start_turn_or_gate(i)
-                    elif ph == TURN:
-                        ref, _, t0 = prof[i]
-                        if int(clock[i] - t0 + 1e-9) < len(ref) - 1:
-                            break
-                        hold[i] = ref[-1]
-                        prof[i] = None
-                        phase[i] = GATE
-                    elif ph == GATE:
-                        k = int(nxt[i])
-                        mv = moves[i][k]
-                        if mv.group >= 0:
-                            if not group_ready(mv.group):
-                                break
-                            members = graph.groups[mv.group]
-                            D = max(min_duration(c, lin_i[r]) for r, _ in members)
-                            for r, kk in members:
-                                start_move(r, kk, kk, D)
-                            if layer is not None:  # the group moves as one: members mute each other, stop together
-                                layer.coordinate([r for r, _ in members], mv.group)
-                            progressed = True
-                            break
-                        if not dep_met(i, k):
-                            break
-                        k1 = k
-                        if merge:
-                            while (
-                                k1 + 1 < len(moves[i])
-                                and moves[i][k1 + 1].action == mv.action
-                                and moves[i][k1 + 1].group < 0
-                                and dep_met(i, k1 + 1)
-                                and (fl is None or not pauses_next(i))
-                            ):
-                                k1 += 1
-                        start_move(i, k, k1)
-                        progressed = True
-                    elif ph == MOVE:
-                        ref, _, t0 = prof[i]
-                        if int(clock[i] - t0 + 1e-9) < len(ref) - 1:
-                            break
-                        hold[i] = ref[-1]
-                        prof[i] = None
-                        phase[i] = SETTLE
-                        if layer is not None:
-                            layer.release(i)
-                        settle_t0[i] = now
-                    elif ph == SETTLE:
-                        e = est[i]
-                        # along-track and heading: the cross-track error of a standing diff-drive robot cannot
-                        # be driven out in place (non-holonomic); the next move removes it
-                        dx, dy = hold[i, 0] - e[0], hold[i, 1] - e[1]
-                        along = abs(math.cos(e[2]) * dx + math.sin(e[2]) * dy)
-                        eth = abs(float(wrap_angle(hold[i, 2] - e[2])))
-                        waited = now - settle_t0[i]
-                        if not (along < cfg.settle_position and eth < cfg.settle_heading) and (
-                            waited < cfg.step_timeout - 1e-9
-                        ):
-                            break
-                        self._settle.append(waited)
-                        if waited >= cfg.step_timeout - 1e-9:
-                            self._unsettled_moves.append((int(self._step), i))
-                        cell, off = world_to_cell(e[None, :2], sc.shape, c)
-                        got = tuple(int(v) for v in cell[0])
-                        if off[0] > cfg.cell_tolerance and not self._failure:
-                            self._failure = (
-                                f"robot {i} is {off[0]:.3f} m from the centre of cell {got} after its move "
-                                f"{int(run_end[i])} (tolerance {cfg.cell_tolerance:g} m)"
-                            )
-                        for k in range(int(nxt[i]), int(run_end[i]) + 1):
-                            reached[i][k] = moves[i][k].dst if k < run_end[i] else got
-                        nxt[i] = run_end[i] + 1
-                        phase[i] = IDLE
-                        progressed = True
-                        if plan_mode and self._bar is not None:
-                            self._bar.update(int(run_end[i]) + 1 - int(self._done_moves[i]))
-                        self._done_moves[i] = int(run_end[i]) + 1
-                    else:  # DONE
-                        break
-            if progressed or (layer is not None and layer.holding()):  # held by a safety function: delayed
-                last_progress = now
-            if plan_mode:
-                steps = [moves[i][nxt[i]].step if nxt[i] < len(moves[i]) else 1 << 30 for i in range(N)]
-                s_min = min(steps)
-                self._step = int(s_min) if s_min < (1 << 30) else max((m[-1].step + 1 for m in moves if m), default=0)
-            if np.all(phase == DONE) or self._failure:
-                break
-            if now - last_progress > st.deadlock_timeout:
-                waiting = [i for i in range(N) if phase[i] == GATE]
-                if waiting:
-                    i = waiting[0]
-                    mv = moves[i][nxt[i]]
-                    blockers = [j for j, L in mv.deps if L < 0 or not (nxt[j] > L)]
-                    who = f"robot {blockers[0]}" if blockers else f"its rotation group {mv.group}"
-                    self._failure = (
-                        f"deadlock: robot {i} has waited {st.deadlock_timeout:g} s to enter cell {mv.dst} "
-                        f"(plan step {mv.step}) for {who}"
-                    )
-                else:
-                    self._failure = f"no robot progressed for {st.deadlock_timeout:g} s"
-                break
-            # references of this control period
-            ref_now, vel_now = refs(0)
-            self._command(ref_now, vel_now, refs(0, layer.ahead()) if layer is not None else None)
-            for s in range(1, sub + 1):
-                # the reference is only needed at the physics step that records a sample
-                due = float(self.data.time) + cfg.sim_dt >= self._next_record - 1e-9
-                self._physics_step(refs(s)[0] if due else ref_now)
-            tick += 1
-            clock += sub if layer is None else sub * layer.rate
-        self._yaw = yaw
-        return reached
-
-    def _reset(self, progress: bool, total: int) -> None:
-        super()._reset(progress, total)
+    def _reset(self, progress: bool, total: int, unit: str = "step", estimate: bool = False) -> None:
+        super()._reset(progress, total, unit, estimate)
         self._unsettled_moves: list[tuple[int, int]] = []
         self._done_moves = np.zeros(self._N, dtype=np.int64)
         self._merge_saved = 0.0
@@ -507,6 +251,318 @@ class AdgExecutor(GridExecutor):
         return trace
 
 
+class GraphRun:
+    """One execution of an :class:`ActionDependencyGraph` by ``executor``'s robots: the per-robot state
+    machines (idle -> delay -> turn -> gate -> move -> settle), one handler per phase, and the control loop.
+
+    Each handler ``_on_<phase>(i, now, est)`` returns (go on, progressed): go on is False when robot i must
+    wait in its phase for this control period; progressed when it changed its state in a way that counts
+    as progress for the deadlock detector."""
+
+    def __init__(self, executor: AdgExecutor, graph: ActionDependencyGraph, cells: np.ndarray, merge: bool,
+                 plan_mode: bool):  # fmt: skip
+        ex = self.ex = executor
+        cfg, sc, fl = ex.config, ex.scenario, ex.fleet
+        self.cfg, self.sc, self.fl, self.st = cfg, sc, fl, ex.settings
+        self.graph, self.moves, self.merge, self.plan_mode = graph, graph.moves, merge, plan_mode
+        N = self.N = ex._N
+        self.dt, self.sub = cfg.sim_dt, cfg.substeps  # profiles are sampled every physics step
+        self.c = sc.cell_size
+        lin, ang = cfg.linear_limits(), cfg.angular_limits()
+        scale = fl.limit_scale if fl is not None else np.ones(N)
+        self.lin_i = [_scaled(lin, float(k)) for k in scale]
+        self.ang_i = [_scaled(ang, float(k)) for k in scale]
+        self.reached: list[list] = [[None] * len(m) for m in self.moves]
+        self.nxt = np.zeros(N, dtype=np.int64)  # next move to start (during a move: its first move)
+        self.run_end = np.full(N, -1, dtype=np.int64)  # last move covered by the current profile
+        self.phase = np.full(N, IDLE)
+        self.until = np.zeros(N)
+        self.yaw = ex._yaw.copy()
+        home = cell_to_world(np.asarray(cells), sc.shape, self.c)
+        self.hold = np.concatenate([home, self.yaw[:, None]], axis=1)  # [N, 3] reference while not moving
+        self.prof: list = [None] * N  # (ref float[J, 3], vel float[J, 2], start clock)
+        self.gate_ok: set[tuple[int, int]] = set()  # latched dependencies (robot, move) whose deps are met
+        self.radius = ex.agv.circumradius
+        self.hl, self.hw = ex.agv.half_length, ex.agv.half_width
+        self.tick = 0
+        # each robot's reference time in physics steps: it runs slower while a safety function limits the robot
+        # and stands still while it is stopped (a stopped robot is a delayed one); without a safety layer it is
+        # sub per control period for every robot (tick * sub)
+        self.clock = np.zeros(N)
+        self.layer = ex.safety if ex.safety is not None and ex.safety.enabled else None
+        self.last_progress = float(ex.data.time)
+        self.settle_t0 = np.zeros(N)
+        self.drawn: dict[int, tuple] = {}  # a delay drawn while merging, kept for the move it belongs to
+        self.zero = np.zeros((N, 2))
+        self.handlers = (self._on_idle, self._on_delay, self._on_turn, self._on_gate, self._on_move,
+                         self._on_settle, self._on_done)  # fmt: skip
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> list[list]:
+        ex, N, phase = self.ex, self.N, self.phase
+        while True:
+            now = float(ex.data.time)
+            est = ex._sensed()
+            progressed = False
+            for i in range(N):
+                for _ in range(4):  # a few transitions per period (idle -> turn -> gate -> move)
+                    go, p = self.handlers[phase[i]](i, now, est)
+                    progressed = progressed or p
+                    if not go:
+                        break
+            if progressed or (self.layer is not None and self.layer.holding()):  # held by a safety function: delayed
+                self.last_progress = now
+            if self.plan_mode:
+                self._plan_step()
+            if np.all(phase == DONE) or ex._failure:
+                break
+            if now - self.last_progress > self.st.deadlock_timeout:
+                ex._failure = self._deadlock_text()
+                break
+            self._period()
+        ex._yaw = self.yaw
+        return self.reached
+
+    def _period(self) -> None:
+        """One control period: command this period's references, then its physics steps."""
+        ex, cfg = self.ex, self.cfg
+        ref_now, vel_now = self._refs(0)
+        # with a safety layer the command is for the reference one nominal actuation delay ahead
+        ex._command(ref_now, vel_now, self._refs(0, self.layer.ahead()) if self.layer is not None else None)
+        for s in range(1, self.sub + 1):
+            # the reference is only needed at the physics step that records a sample
+            due = float(ex.data.time) + cfg.sim_dt >= ex._next_record - 1e-9
+            ex._physics_step(self._refs(s)[0] if due else ref_now)
+        self.tick += 1
+        self.clock += self.sub if self.layer is None else self.sub * self.layer.rate
+
+    def _refs(self, offset: int, ahead: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Every robot's reference pose / velocity ``offset`` (+ ``ahead[i]``) physics steps into this period."""
+        ref_now, vel_now = self.hold.copy(), self.zero.copy()
+        for i in range(self.N):
+            if self.prof[i] is not None:
+                ref, vel, t0 = self.prof[i]
+                j = int(self.clock[i] - t0 + 1e-9) + offset + (0 if ahead is None else int(ahead[i]))
+                j = min(j, len(ref) - 1)
+                ref_now[i] = ref[j]
+                vel_now[i] = vel[j]
+        return ref_now, vel_now
+
+    def _plan_step(self) -> None:
+        """Plan mode: the trace's step is the lowest plan step any robot has still to start."""
+        moves, nxt = self.moves, self.nxt
+        steps = [moves[i][nxt[i]].step if nxt[i] < len(moves[i]) else 1 << 30 for i in range(self.N)]
+        s_min = min(steps)
+        self.ex._step = int(s_min) if s_min < (1 << 30) else max((m[-1].step + 1 for m in moves if m), default=0)
+
+    def _deadlock_text(self) -> str:
+        st, moves, nxt = self.st, self.moves, self.nxt
+        waiting = [i for i in range(self.N) if self.phase[i] == GATE]
+        if not waiting:
+            return f"no robot progressed for {st.deadlock_timeout:g} s"
+        i = waiting[0]
+        mv = moves[i][nxt[i]]
+        blockers = [j for j, L in mv.deps if L < 0 or not (nxt[j] > L)]
+        who = f"robot {blockers[0]}" if blockers else f"its rotation group {mv.group}"
+        return (
+            f"deadlock: robot {i} has waited {st.deadlock_timeout:g} s to enter cell {mv.dst} "
+            f"(plan step {mv.step}) for {who}"
+        )
+
+    # ------------------------------------------------------------------ dependencies
+    def _dep_met(self, i: int, k: int) -> bool:
+        if (i, k) in self.gate_ok:
+            return True
+        sc, c, moves, nxt, phase, run_end = self.sc, self.c, self.moves, self.nxt, self.phase, self.run_end
+        mv = moves[i][k]
+        centre = cell_to_world(np.array(mv.dst), sc.shape, c)
+        est = self.ex._sensed()
+        for j, L in mv.deps:
+            if L < 0:
+                return False  # j never leaves (illegal plan): the deadlock check reports it
+            if nxt[j] > L:
+                continue  # j finished the move out of c (and settled beyond it)
+            if not (phase[j] in (MOVE, SETTLE) and nxt[j] <= L <= run_end[j]):
+                return False
+            lm = moves[j][L]
+            u = cell_to_world(np.array(lm.dst), sc.shape, c) - centre  # j's direction of travel
+            rel = est[j, :2] - centre
+            if rel @ u <= 0:
+                return False  # not yet past c's centre
+            # distance from j's footprint to the disc robot i sweeps on c
+            cth, sth = math.cos(est[j, 2]), math.sin(est[j, 2])
+            lx, ly = -(cth * rel[0] + sth * rel[1]), sth * rel[0] - cth * rel[1]  # c's centre in j's frame
+            gap = math.hypot(max(abs(lx) - self.hl, 0.0), max(abs(ly) - self.hw, 0.0)) - self.radius
+            if gap < self.st.safety_distance:
+                return False
+        self.gate_ok.add((i, k))
+        return True
+
+    def _group_ready(self, g: int) -> bool:
+        return all(self.phase[r] == GATE and self.nxt[r] == k and self._dep_met(r, k) for r, k in self.graph.groups[g])
+
+    def _pauses_next(self, i: int) -> bool:
+        """Draw the next move's delays now: a pause ends the merged run (it is applied there)."""
+        d = self.fl.delays(self.ex._events_rng, [i])
+        if d[1][0] > 0:
+            self.drawn[i] = d
+            return True
+        return False
+
+    # ------------------------------------------------------------------ motions
+    def _start_move(self, i: int, k0: int, k1: int, duration: float | None = None) -> None:
+        sc, c, ex = self.sc, self.c, self.ex
+        mv0, mv1 = self.moves[i][k0], self.moves[i][k1]
+        a0 = cell_to_world(np.array(mv0.src), sc.shape, c)
+        a1 = cell_to_world(np.array(mv1.dst), sc.shape, c)
+        dist = (k1 - k0 + 1) * c
+        heading = ACTION_HEADING[mv0.action]
+        direction = 1.0 if abs(wrap_angle(heading - self.yaw[i])) < 0.75 * math.pi else -1.0
+        D = max(min_duration(dist, self.lin_i[i]), duration or 0.0)
+        p = profile(dist, self.lin_i[i], D, self.dt)
+        u = (a1 - a0) / dist
+        ref = np.empty((p.num_samples, 3))
+        ref[:, :2] = a0 + u * p.pos[:, None]
+        ref[:, 2] = self.yaw[i]
+        vel = np.zeros((p.num_samples, 2))
+        vel[:, 0] = p.vel * direction
+        self.prof[i] = (ref, vel, self.clock[i])
+        self.run_end[i] = k1
+        self.phase[i] = MOVE
+        if k1 > k0:
+            ex._merged += k1 - k0
+            single = min_duration(c, self.lin_i[i])
+            ex._merge_saved += (k1 - k0 + 1) * single - D
+
+    def _start_turn_or_gate(self, i: int) -> None:
+        mv = self.moves[i][self.nxt[i]]
+        yaw = self.yaw
+        heading = ACTION_HEADING[mv.action]
+        delta = wrap_angle(heading - yaw[i])
+        if self.cfg.allow_reverse and abs(delta) > 0.75 * math.pi:
+            delta = 0.0
+        delta = round(delta / (math.pi / 2)) * (math.pi / 2)
+        if delta == 0:
+            self.phase[i] = GATE
+            return
+        lim = self.ang_i[i]
+        p = profile(abs(delta), lim, min_duration(abs(delta), lim), self.dt)
+        ref = np.repeat(self.hold[i][None], p.num_samples, axis=0)
+        ref[:, 2] = yaw[i] + math.copysign(1.0, delta) * p.pos
+        vel = np.zeros((p.num_samples, 2))
+        vel[:, 1] = math.copysign(1.0, delta) * p.vel
+        self.prof[i] = (ref, vel, self.clock[i])
+        yaw[i] = wrap_angle(yaw[i] + delta)
+        self.phase[i] = TURN
+
+    def _profile_done(self, i: int) -> bool:
+        ref, _, t0 = self.prof[i]
+        return int(self.clock[i] - t0 + 1e-9) >= len(ref) - 1
+
+    # ------------------------------------------------------------------ one handler per phase
+    def _on_idle(self, i: int, now: float, est: np.ndarray) -> tuple[bool, bool]:
+        if self.nxt[i] >= len(self.moves[i]):
+            self.phase[i] = DONE
+            return False, False
+        if self.fl is not None:
+            skew, pause = self.drawn.pop(i, None) or self.fl.delays(self.ex._events_rng, [i])
+            self.ex._pauses += int(pause[0] > 0)
+            self.until[i] = now + float(skew[0] + pause[0])
+            self.phase[i] = DELAY
+        else:
+            self._start_turn_or_gate(i)
+        return True, True
+
+    def _on_delay(self, i: int, now: float, est: np.ndarray) -> tuple[bool, bool]:
+        if now + 1e-9 < self.until[i]:
+            return False, False
+        self._start_turn_or_gate(i)
+        return True, False
+
+    def _end_profile(self, i: int, then: int) -> bool:
+        """Robot i's turn or move profile has played out: hold its last pose and go on to phase ``then``."""
+        if not self._profile_done(i):
+            return False
+        self.hold[i] = self.prof[i][0][-1]
+        self.prof[i] = None
+        self.phase[i] = then
+        return True
+
+    def _on_turn(self, i: int, now: float, est: np.ndarray) -> tuple[bool, bool]:
+        return self._end_profile(i, GATE), False
+
+    def _on_gate(self, i: int, now: float, est: np.ndarray) -> tuple[bool, bool]:
+        k = int(self.nxt[i])
+        moves = self.moves[i]
+        mv = moves[k]
+        if mv.group >= 0:
+            if not self._group_ready(mv.group):
+                return False, False
+            members = self.graph.groups[mv.group]
+            D = max(min_duration(self.c, self.lin_i[r]) for r, _ in members)
+            for r, kk in members:
+                self._start_move(r, kk, kk, D)
+            if self.layer is not None:  # the group moves as one: members mute each other and stop together
+                self.layer.coordinate([r for r, _ in members], mv.group)
+            return False, True
+        if not self._dep_met(i, k):
+            return False, False
+        k1 = k
+        if self.merge:
+            while (
+                k1 + 1 < len(moves)
+                and moves[k1 + 1].action == mv.action
+                and moves[k1 + 1].group < 0
+                and self._dep_met(i, k1 + 1)
+                and (self.fl is None or not self._pauses_next(i))
+            ):
+                k1 += 1
+        self._start_move(i, k, k1)
+        return True, True
+
+    def _on_move(self, i: int, now: float, est: np.ndarray) -> tuple[bool, bool]:
+        if not self._end_profile(i, SETTLE):
+            return False, False
+        if self.layer is not None:
+            self.layer.release(i)
+        self.settle_t0[i] = now
+        return True, False
+
+    def _on_settle(self, i: int, now: float, est: np.ndarray) -> tuple[bool, bool]:
+        ex, cfg, sc = self.ex, self.cfg, self.sc
+        e, hold = est[i], self.hold
+        # along-track and heading: the cross-track error of a standing diff-drive robot cannot
+        # be driven out in place (non-holonomic); the next move removes it
+        dx, dy = hold[i, 0] - e[0], hold[i, 1] - e[1]
+        along = abs(math.cos(e[2]) * dx + math.sin(e[2]) * dy)
+        eth = abs(float(wrap_angle(hold[i, 2] - e[2])))
+        waited = now - self.settle_t0[i]
+        if not (along < cfg.settle_position and eth < cfg.settle_heading) and (waited < cfg.step_timeout - 1e-9):
+            return False, False
+        ex._settle.append(waited)
+        if waited >= cfg.step_timeout - 1e-9:
+            ex._unsettled_moves.append((int(ex._step), i))
+        cell, off = world_to_cell(e[None, :2], sc.shape, self.c)
+        got = tuple(int(v) for v in cell[0])
+        end = int(self.run_end[i])
+        if off[0] > cfg.cell_tolerance and not ex._failure:
+            ex._failure = (
+                f"robot {i} is {off[0]:.3f} m from the centre of cell {got} after its move "
+                f"{end} (tolerance {cfg.cell_tolerance:g} m)"
+            )
+        for k in range(int(self.nxt[i]), end + 1):
+            self.reached[i][k] = self.moves[i][k].dst if k < end else got
+        self.nxt[i] = end + 1
+        self.phase[i] = IDLE
+        if self.plan_mode and ex._bar is not None:
+            ex._advance_bar(end + 1 - int(ex._done_moves[i]))
+        ex._done_moves[i] = end + 1
+        return True, True
+
+    def _on_done(self, i: int, now: float, est: np.ndarray) -> tuple[bool, bool]:
+        return False, False
+
+
 def _dedup(cells: np.ndarray) -> list[tuple[int, int]]:
     """Consecutive duplicates removed: int[T+1, 2] -> the cells visited in order."""
     out: list[tuple[int, int]] = []
@@ -516,4 +572,4 @@ def _dedup(cells: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
-__all__ = ["ActionDependencyGraph", "AdgExecutor", "AdgSettings", "Move"]
+__all__ = ["ActionDependencyGraph", "AdgExecutor", "AdgSettings", "GraphRun", "Move"]

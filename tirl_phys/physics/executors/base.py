@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from ...distance import UNREACHABLE, distance_tables
 from ...errors import InputError
 from ...frames import cell_to_world, world_to_cell
 from ...observation import BatchObserver
@@ -197,7 +198,9 @@ class Executor:
             return int(self.config.max_steps)
         return default_max_steps(self.scenario.shape)
 
-    def _reset(self, progress: bool, total: int) -> None:
+    def _reset(self, progress: bool, total: int, unit: str = "step", estimate: bool = False) -> None:
+        """Start a run from the start cells; ``total``: the progress bar's length (with ``estimate``: a limit,
+        and the bar starts at the longest shortest path instead, growing past it when the run takes longer)."""
         mujoco.mj_resetData(self.model, self.data)
         mujoco.mj_forward(self.model, self.data)
         N = self._N
@@ -233,7 +236,9 @@ class Executor:
         if progress:
             from tqdm import tqdm
 
-            self._bar = tqdm(total=total, unit="step", desc=f"physics {self.scenario.name}", leave=False)
+            if estimate:
+                total = min(total, self._estimated_steps())
+            self._bar = tqdm(total=max(int(total), 1), unit=unit, desc=f"physics {self.scenario.name}", leave=False)
 
     # ------------------------------------------------------------------ sensing
     def _pose(self) -> np.ndarray:
@@ -249,8 +254,22 @@ class Executor:
         """A decision step (lockstep, adg policy mode) or a nominal cell-move period (orca) ended: count it."""
         self._step += 1
         if self._bar is not None:
-            self._bar.update(1)
+            self._advance_bar(1)
             self._bar.set_postfix(sim=f"{self.data.time:.1f}s", refresh=False)
+
+    def _advance_bar(self, n: int) -> None:
+        """Count ``n`` units on the progress bar; an estimated total grows when the run takes longer."""
+        bar = self._bar
+        if bar.n + n > bar.total:
+            bar.total = bar.n + n
+        bar.update(n)
+
+    def _estimated_steps(self) -> int:
+        """The longest shortest path of any robot (cell moves): the progress bar's total when no plan gives it."""
+        sc = self.scenario
+        dist = distance_tables(sc.obstacles, sc.goals)  # [N, H, W]
+        d = dist[np.arange(sc.num_agents), sc.starts[:, 0], sc.starts[:, 1]]
+        return int(d[d < UNREACHABLE].max(initial=1))
 
     def _track(self, ref: np.ndarray, vel: np.ndarray) -> None:
         """Follow references float[J, N, 3] / velocities float[J, N, 2] sampled every sim_dt."""
@@ -392,6 +411,8 @@ class Executor:
     def _finish(self, plan: Plan, mode: str, info: dict) -> PhysicsTrace:
         self._close_contacts(set())
         if self._bar is not None:
+            self._bar.total = self._bar.n  # the run is over: the bar ends full, whatever the estimate was
+            self._bar.refresh()
             self._bar.close()
         r = self._rec
         sc = self.scenario
@@ -470,7 +491,7 @@ class GridExecutor(Executor):
         rng = np.random.default_rng(seed)
         observer = BatchObserver(getattr(policy, "border", "wall"))
         observer.reset(sc.obstacles[None], sc.goals[None])
-        self._reset(progress, limit)
+        self._reset(progress, limit, estimate=True)
         cells = self._localise()
         prev = np.zeros(self._N, dtype=np.int64)
         history, actions = [cells], []

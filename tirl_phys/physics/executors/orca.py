@@ -298,7 +298,7 @@ class OrcaExecutor(Executor):
         limit = self._limit(oc.max_steps)
         time_limit = limit * self.cell_time
         orca = Orca(N, self.params, self._polygons)
-        self._reset(progress, limit)
+        self._reset(progress, limit, estimate=True)  # in nominal cell-move periods
         qvel = self.scene.qvel_adr[:, None] + np.arange(6)  # [N, 6] free-joint qvel (world linear, local angular)
         d = oc.offset
         sub = cfg.substeps
@@ -361,7 +361,7 @@ class OrcaExecutor(Executor):
             while step > self._step:  # a new nominal cell-move period (the grid clock) begins
                 self._step += 1
                 if self._bar is not None:
-                    self._bar.update(1)
+                    self._advance_bar(1)
                     self._bar.set_postfix(sim=f"{self.data.time:.0f}s", home=int(near.sum()), refresh=False)
         if self._rec["time"][-1] < t:
             self._record()

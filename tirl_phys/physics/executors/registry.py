@@ -7,26 +7,31 @@ texts, ``validate``'s comparison list and ``make_executor`` read this table.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from ...errors import InputError
-from .adg import AdgExecutor
+from .adg import AdgExecutor, AdgSettings
 from .base import Executor
 from .lockstep import LockstepExecutor
-from .orca import OrcaExecutor
+from .orca import OrcaConfig, OrcaExecutor
 
 
 @dataclass(frozen=True)
 class ExecutorInfo:
     """One executor: ``name`` (what ``--executor`` takes), its class, a one-line description;
     ``follows_plan``: it executes the grid plan or policy it is given (False: it finds its own paths, so a
-    run has no grid reference); ``settings``: the keyword its own settings object goes by (None: none)."""
+    run has no grid reference); ``settings``: the keyword its own settings object goes by (None: none), of
+    class ``settings_cls``, whose field ``deadlock_field`` is the deadlock detector's time (``--deadlock-time``;
+    None: the executor has none, its step limit ends a run)."""
 
     name: str
     cls: type[Executor]
     description: str
     follows_plan: bool = True
     settings: str | None = None
+    settings_cls: type | None = None
+    deadlock_field: str | None = None
 
 
 REGISTRY: dict[str, ExecutorInfo] = {
@@ -42,6 +47,8 @@ REGISTRY: dict[str, ExecutorInfo] = {
             AdgExecutor,
             "dependency-safe: the plan's Action Dependency Graph run by per-robot state machines, no barrier",
             settings="settings",
+            settings_cls=AdgSettings,
+            deadlock_field="deadlock_timeout",
         ),
         ExecutorInfo(
             "orca",
@@ -49,6 +56,8 @@ REGISTRY: dict[str, ExecutorInfo] = {
             "ORCA on the AGVs: BFS paths as waypoints, RVO2 collision-free velocities, no grid steps",
             follows_plan=False,
             settings="orca",
+            settings_cls=OrcaConfig,
+            deadlock_field="deadlock_time",
         ),
     )
 }
@@ -66,9 +75,16 @@ def executor_info(kind: str, option: str = "") -> ExecutorInfo:
     return info
 
 
-def make_executor(kind: str, scenario, config=None, agv=None, fleet=None, settings=None) -> Executor:
-    """The executor ``--executor`` names, built on ``scenario`` (``settings``: its own settings object)."""
+def make_executor(kind: str, scenario, config=None, agv=None, fleet=None, settings=None,
+                  deadlock_time: float | None = None) -> Executor:  # fmt: skip
+    """The executor ``--executor`` names, built on ``scenario`` (``settings``: its own settings object;
+    ``deadlock_time``: s without progress that end a run, where the executor has a deadlock detector)."""
     info = executor_info(kind)
+    if deadlock_time is not None and info.deadlock_field:
+        if not (isinstance(deadlock_time, (int, float)) and deadlock_time > 0):
+            raise InputError(f"--deadlock-time must be a positive number of seconds, got {deadlock_time!r}")
+        base = settings if settings is not None else info.settings_cls()
+        settings = dataclasses.replace(base, **{info.deadlock_field: float(deadlock_time)})
     extra = {info.settings: settings} if settings is not None and info.settings else {}
     return info.cls(scenario, config=config, agv=agv, fleet=fleet, **extra)
 
