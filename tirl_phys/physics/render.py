@@ -248,7 +248,7 @@ def _abort(gen) -> None:
 
 MARKER_LEAD = 0.3  # s a marker shows before its event (the approach is visible)
 MARKER_HOLD = 1.5  # s it stays after the event ended (long enough to notice at 30 fps)
-MARKER_RGBA = {"contact": (0.95, 0.05, 0.05, 0.9), "margin": (1.0, 0.6, 0.0, 0.85)}
+MARKER_RGBA = {"contact": (0.95, 0.05, 0.05, 0.9), "margin": (1.0, 0.6, 0.0, 0.85), "safety": (0.85, 0.1, 0.85, 0.85)}
 
 
 def _live_markers(markers, t: float) -> list[dict]:

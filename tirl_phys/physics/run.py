@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..frames import cell_to_world
 from ..plan import Plan
 from ..scenario import Scenario
 from .audit import Audit, audit, write_run
@@ -223,6 +224,32 @@ def marker_list(trace, margin_events: list[dict]) -> list[dict]:
                 "label": f"MARGIN {e['kind']} {value} {'-'.join(e['robots'][:2])}".strip(),
             }
         )
+    return out + safety_markers(trace)
+
+
+def safety_markers(trace) -> list[dict]:
+    """The safety layer's stops and faults as video markers (kind "safety"): at the robot, for the stop's duration."""
+    info = trace.info.get("safety") or {}
+    kinds = ("protective_stop", "following_error", "wheel_slip", "navigation_fault", "stuck", "obstacle_dropped")
+    ends: dict[tuple[int, str], list[float]] = {}
+    for e in info.get("events", ()):
+        if e["kind"].endswith("_end") or e["kind"] == "relocalised":
+            key = (e["robot"], "navigation_fault" if e["kind"] == "relocalised" else e["kind"][:-4])
+            ends.setdefault(key, []).append(e["time"])
+    out = []
+    for e in info.get("events", ()):
+        if e["kind"] not in kinds:
+            continue
+        k = int(np.clip(np.searchsorted(trace.time, e["time"]), 0, len(trace.time) - 1))
+        if e["robot"] >= 0:
+            x, y = trace.pose[k, e["robot"], :2]
+        else:
+            x, y = cell_to_world(np.array(e["cell"]), trace.scenario.shape, trace.scenario.cell_size)
+        later = [t for t in ends.get((e["robot"], e["kind"]), ()) if t >= e["time"]]
+        duration = (min(later) if later else float(trace.time[-1])) - e["time"]
+        who = f"robot {e['robot']}" if e["robot"] >= 0 else "obstacle"
+        out.append({"time": e["time"], "duration": max(duration, 0.0), "position": [float(x), float(y), 0.0],
+                    "kind": "safety", "label": f"{e['kind'].upper()} {who}: {e['cause']}"})  # fmt: skip
     return out
 
 
