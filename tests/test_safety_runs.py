@@ -13,7 +13,9 @@ from tirl_phys.physics.safety import attach
 from tirl_phys.plan import Plan
 from tirl_phys.scenario import Scenario
 
-LANE = Scenario.from_dict({"name": "lane", "cell_size": 0.5, "grid": ["." * 12], "starts": [[0, 0]], "goals": [[0, 11]]})
+LANE = Scenario.from_dict(
+    {"name": "lane", "cell_size": 0.5, "grid": ["." * 12], "starts": [[0, 0]], "goals": [[0, 11]]}
+)
 
 
 def _lane_plan() -> Plan:
