@@ -2,7 +2,8 @@
 
 The vehicles run as their own process (``tirl-phys twin``, as a real fleet's would), the master (the
 :class:`~tirl_phys.vda5050.master.Dispatcher`) in this one, both on a Mosquitto child process on 127.0.0.1.
-Reported: the twin's achieved real-time factor, ``state`` / ``visualization`` latency (publish timestamp ->
+Reported: the twin's achieved real-time factor, the machine's own floor (``loopback``: plain messages at the
+fleet's rate through the same broker with nothing else running), ``state`` / ``visualization`` latency (publish timestamp ->
 receipt by the master, ms: p50 / p99 / max), order updates sent / resent / missed (an update no state ever
 acknowledged), moves completed, and the messages on the wire.  Everything is bounded by ``--duration``.
 
@@ -23,6 +24,33 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+def loopback(address, rate: float, seconds: float) -> dict:
+    """The floor this machine sets: small JSON messages published at ``rate`` per second through the same broker
+    by a client of this process to another one, nothing else running here (ms: p50 / p99 / max)."""
+    import numpy as np
+
+    from tirl_phys.vda5050.transport import Endpoint, encode
+
+    got: list[float] = []
+    sub = Endpoint(address, "bench_loop_sub", lambda t, p, r: got.append(r - json.loads(p)["t"]))
+    sub.subscribe("bench/loop")
+    sub.connect()
+    pub = Endpoint(address, "bench_loop_pub").connect()
+    n = int(rate * seconds)
+    t0 = time.monotonic()
+    for k in range(n):  # bounded: n messages, paced at ``rate``
+        pub.publish("bench/loop", encode({"t": time.time(), "k": k, "pad": "x" * 200}))
+        ahead = t0 + (k + 1) / rate - time.monotonic()
+        if ahead > 0:
+            time.sleep(ahead)
+    time.sleep(0.5)
+    pub.close()
+    sub.close()
+    lat = np.array(got) * 1e3
+    return {"count": len(lat), "p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99)),
+            "max_ms": float(lat.max())} if len(lat) else {"count": 0, "p50_ms": None, "p99_ms": None, "max_ms": None}  # fmt: skip
 
 
 def main(argv=None) -> int:
@@ -53,6 +81,8 @@ def main(argv=None) -> int:
         return 1
     serials = [ROBOT_PREFIX.format(i).rstrip("/") for i in range(sc.num_agents)]
     with tempfile.TemporaryDirectory(prefix="bench_vda5050_") as tmp, LocalBroker() as broker:
+        rate = sc.num_agents * (args.visualization_hz + 1.0)  # about what the fleet publishes
+        floor = loopback(broker.address, rate, min(5.0, args.duration))
         scen = Path(tmp) / "scenario.json"
         sc.save(scen)
         cmd = [sys.executable, "-m", "tirl_phys.cli", "twin", str(scen), "--broker", str(broker.address),
@@ -94,6 +124,7 @@ def main(argv=None) -> int:
         "missed_updates": result.missed_updates,
         "state": d["latency"]["state"],
         "visualization": d["latency"]["visualization"],
+        "loopback": floor,
         "twin_messages": twin_summary.get("messages"),
         "invalid_messages": len(result.invalid),
         "errors": result.errors[:5],
@@ -111,7 +142,7 @@ def main(argv=None) -> int:
     print(f"VDA 5050 bench: {report['vehicles']} vehicles on {sc.name} ({args.solver} plan, {total_moves} moves), "
           f"real-time factor {args.real_time_factor:g} (achieved {achieved:.2f})")  # fmt: skip
     print(f"{'topic':<14}{'messages':>10}{'p50 ms':>10}{'p99 ms':>10}{'max ms':>10}")
-    for name in ("state", "visualization"):
+    for name in ("state", "visualization", "loopback"):
         r = report[name]
         print(f"{name:<14}{r['count']:>10}{ms(r['p50_ms']):>10}{ms(r['p99_ms']):>10}{ms(r['max_ms']):>10}")
     print(f"order updates {result.updates_sent} (resent {result.resends}, missed {result.missed_updates}); "

@@ -1,7 +1,8 @@
 """The MQTT broker: ``--broker HOST:PORT`` names one, ``--broker local`` starts Mosquitto as a child process.
 
 :class:`LocalBroker` runs the Debian package's ``mosquitto`` binary (never the system service) with a
-generated configuration: one listener on 127.0.0.1 at a free port, anonymous clients, no persistence.
+generated configuration: one listener on 127.0.0.1 at a free port, anonymous clients, no persistence,
+``set_tcp_nodelay`` (Nagle off: latency over batching, what a fleet's state topics want).
 It waits (bounded: ``start_timeout``) until the port accepts connections and terminates the child on exit.
 """
 
@@ -86,7 +87,8 @@ class LocalBroker:
             port = self._port or free_port()
             conf.write_text(
                 f"listener {port} {LOOPBACK}\nallow_anonymous true\npersistence false\n"
-                "max_queued_messages 100000\nlog_type error\nlog_type warning\n",
+                # no Nagle towards the subscribers (its default is on): each state goes out when published
+                "set_tcp_nodelay true\nmax_queued_messages 100000\nlog_type error\nlog_type warning\n",
                 encoding="utf-8",
             )
             log = open(Path(self._dir.name) / "mosquitto.log", "wb")  # noqa: SIM115 (closed in stop)

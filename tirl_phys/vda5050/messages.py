@@ -67,6 +67,10 @@ class Headers:
     def __init__(self) -> None:
         self._next: dict[str, int] = {}
 
+    def last(self, name: str) -> int:
+        """The headerId of the last message of topic ``name`` (0 before the first)."""
+        return max(self._next.get(name, 0) - 1, 0)
+
     def header(self, name: str, manufacturer: str, serial: str, version: str = "2.1.0") -> dict:
         n = self._next.get(name, 0)
         self._next[name] = n + 1

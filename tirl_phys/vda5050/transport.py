@@ -8,6 +8,7 @@ network thread receives.  Every connect is bounded in attempts and time and stop
 from __future__ import annotations
 
 import json
+import socket
 import threading
 import time
 from pathlib import Path
@@ -24,6 +25,15 @@ CONNECT_TIMEOUT = 10.0  # s: a broker that does not answer within this is an err
 
 def encode(message: dict) -> bytes:
     return json.dumps(message, separators=(",", ":")).encode("utf-8")
+
+
+def _no_delay(client, userdata, sock) -> None:
+    """No Nagle on the client socket: a state of a few hundred bytes goes out at once instead of waiting up to
+    the peer's delayed ACK (40 ms on Linux) behind the previous one."""
+    try:
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    except (OSError, AttributeError):  # not a TCP socket (e.g. a websocket wrapper)
+        pass
 
 
 class Endpoint:
@@ -46,6 +56,7 @@ class Endpoint:
             self.client.will_set(will[0], will[1], qos=1, retain=True)
         self.client.on_connect = self._on_connect
         self.client.on_message = self._on_message
+        self.client.on_socket_open = _no_delay
         self.keepalive = keepalive
 
     def _on_connect(self, client, userdata, flags, reason_code, properties) -> None:

@@ -636,7 +636,7 @@ class TwinExecutor(Executor):
         if tw.visualization_hz and now - self._last_vis >= 1.0 / tw.visualization_hz:
             self._last_vis = now
             for i in range(self._N):
-                self._publish(i, "visualization", self.visualization(i, self.headers[i]._next.get("state", 1) - 1))
+                self._publish(i, "visualization", self.visualization(i, self.headers[i].last("state")))
 
     # ------------------------------------------------------------------ the run's trace
     def executed_plan(self) -> Plan:
