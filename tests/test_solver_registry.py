@@ -19,6 +19,16 @@ from tirl_phys.scenario import Scenario, parse_grid
 PLANNING = ("plan", "simulate", "validate", "reproduce", "eval")
 
 
+def _lifelong_solvers():
+    from tirl_phys.lifelong.solvers import SOLVERS as LIFELONG  # the lifelong planners: their own registry
+
+    return LIFELONG
+
+
+#: commands whose --solver is free text parsed by a registry, and what its help must name
+FREE_SPECS = {"eval": planner_syntax, "eval-physics": lambda: EXECUTOR_ALIASES, "lifelong": _lifelong_solvers}
+
+
 def _solver_actions() -> dict[str, argparse.Action]:
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
@@ -35,10 +45,11 @@ def test_every_solver_choice_list_is_read_from_the_registry():
     assert set(PLANNING) <= set(actions), set(PLANNING) - set(actions)
     known = set(SOLVERS) | set(BASELINES) | set(EXECUTOR_ALIASES)
     for name, action in actions.items():
-        if action.choices is None:  # a free spec parsed by the registry (eval: policy:PATH, NAME[:OPTION])
-            accepted = EXECUTOR_ALIASES if name == "eval-physics" else planner_syntax()
+        if action.choices is None:  # a free spec parsed by a registry (eval: policy:PATH, NAME[:OPTION])
+            accepted = FREE_SPECS[name]()
+            shown = f"{action.metavar or ''} {action.help}"
             for syntax in accepted:
-                assert syntax in action.help, (name, syntax)
+                assert syntax in shown, (name, syntax)
             continue
         assert set(action.choices) <= known, (name, set(action.choices) - known)
         if name in PLANNING:

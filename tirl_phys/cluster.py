@@ -43,7 +43,7 @@ def ray_connect(address: str) -> bool:
     unreachable cluster is an InputError (one line, exit 2).
     """
     try:
-        import ray
+        import ray  # lazy: Ray is an optional extra (pip install 'tirl_phys[ray]'), only for --ray
     except ImportError:
         raise InputError("--ray needs Ray: pip install 'tirl_phys[ray]' (or 'ray[default]')") from None
     if ray.is_initialized():
@@ -82,7 +82,7 @@ def ray_map(
     is shut down when the work ends (also on an error).
     """
     started = ray_connect(address)
-    import ray
+    import ray  # lazy: the optional extra, present once ray_connect succeeded
 
     try:
         remote = ray.remote(num_cpus=1)(fn)

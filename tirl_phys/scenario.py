@@ -37,6 +37,7 @@ def _where(source: str | None) -> str:
 
 def _components(obstacles: np.ndarray) -> np.ndarray:
     """Label 4-connected free components (obstacles get -1)."""
+    # lazy: scipy (a second to import) only once a scenario is built; the CLI imports this module for --help too
     from scipy.ndimage import label
 
     lab, _ = label(~obstacles, structure=[[0, 1, 0], [1, 1, 1], [0, 1, 0]])

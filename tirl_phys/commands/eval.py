@@ -8,10 +8,15 @@ suite) and DIR/success.png, DIR/steps.png.
 from __future__ import annotations
 
 import argparse
+import os
 
 from ..baselines import BASELINES
 from ..errors import InputError
+from ..evaluate import EvalOptions, evaluate, load_suite, parse_solver
+from ..evaluate.report import fmt
+from ..evaluate.suites import parse_ints, suite_spec_text
 from ..experts.solver import planner_syntax
+from ._options import add_ray_option
 
 NAME = "eval"
 HELP = (
@@ -21,8 +26,6 @@ HELP = (
 
 
 def add_arguments(p) -> None:
-    from ._options import add_ray_option
-
     p.add_argument(
         "--solver",
         required=True,
@@ -77,7 +80,7 @@ def add_arguments(p) -> None:
     p.add_argument("--out", required=True, help="output folder")
 
 
-def _max_steps(text: str) -> int | None:
+def max_steps_option(text: str) -> int | None:
     if text == "auto":
         return None
     try:
@@ -90,13 +93,9 @@ def _max_steps(text: str) -> int | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..evaluate import EvalOptions, evaluate, load_suite, parse_solver
-    from ..evaluate.report import fmt
-    from ..evaluate.suites import parse_ints, suite_spec_text
-
     solver = parse_solver(args.solver, args.selection, args.temperature, args.shield, args.shield_order)
     opts = EvalOptions(
-        max_steps=_max_steps(args.max_steps),
+        max_steps=max_steps_option(args.max_steps),
         seeds=args.seeds,
         seed=args.seed,
         time_limit=args.time_limit,
@@ -125,7 +124,5 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _one_thread() -> None:
-    import os
-
     # BLAS threads of this process (workers=1 computes here); torch's own count is set where a policy runs
     os.environ.setdefault("OMP_NUM_THREADS", "1")

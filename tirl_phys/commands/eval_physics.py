@@ -8,7 +8,13 @@ DIR/report.json, DIR/report.md, DIR/success.png, DIR/steps.png.
 
 from __future__ import annotations
 
+from ..errors import InputError
+from ..evaluate import load_suite
+from ..evaluate.physical import CONTINUOUS_SOLVERS, PhysicalOptions, evaluate_physical
+from ..evaluate.report import fmt
+from ..evaluate.suites import parse_ints, suite_spec_text
 from ..experts.solver import EXECUTOR_ALIASES
+from .eval import max_steps_option
 
 NAME = "eval-physics"
 HELP = "evaluate ORCA (--solver orca) on MuJoCo AGVs over a suite slice: success, steps, deadlocks, contacts"
@@ -42,20 +48,13 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ..errors import InputError
-    from ..evaluate import load_suite
-    from ..evaluate.physical import CONTINUOUS_SOLVERS, PhysicalOptions, evaluate_physical
-    from ..evaluate.report import fmt
-    from ..evaluate.suites import parse_ints, suite_spec_text
-    from .eval import _max_steps
-
     if args.solver not in CONTINUOUS_SOLVERS:
         raise InputError(
             f"unknown physics solver {args.solver!r}: eval-physics runs {', '.join(CONTINUOUS_SOLVERS)} "
             "(grid solvers and policies: tirl-phys eval)"
         )
     opts = PhysicalOptions(
-        max_steps=_max_steps(args.max_steps),
+        max_steps=max_steps_option(args.max_steps),
         deadlock_time=args.deadlock_time,
         cell_size=args.cell_size,
         workers=args.workers,

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
+
+from ..errors import InputError
+
 NAME = "export-onnx"
 HELP = "export a policy checkpoint to ONNX (dynamic batch) and check Q-value parity with onnxruntime"
 
@@ -15,12 +19,8 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    # heavy imports here, not at module level: the CLI imports every command to build its parser
-    import numpy as np
-
-    from ..errors import InputError
-    from ..policy import OnnxPolicy, export_onnx, load
-    from ..policy.onnx_export import DEFAULT_OPSET, example_observation
+    from ..policy import OnnxPolicy, export_onnx, load  # lazy: torch only when an export runs (tested torch-free)
+    from ..policy.onnx_export import DEFAULT_OPSET, example_observation  # lazy: as above
 
     policy = load(args.checkpoint)
     out = export_onnx(policy, args.out, opset=args.opset or DEFAULT_OPSET)

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 from ..benchmarks.specs import SCENARIO_HELP, resolve_scenario
+from ..experts import solve_detailed
 from ..experts.solver import solver_choices
+from ..identity import stamp
+from ..judge import validate
 
 NAME = "plan"
 HELP = (
@@ -29,9 +32,6 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ..experts import solve_detailed
-    from ..judge import validate
-
     sc = resolve_scenario(args.scenario, agents=args.agents)
     res = solve_detailed(
         sc,
@@ -55,6 +55,6 @@ def run(args) -> int:
         f"time {res.elapsed:.3f} s [{what}{by}, {res.expanded} expanded]"
     )
     if args.out:
-        plan.save(args.out)
+        stamp(plan, sc).save(args.out)  # records the scenario's identity: simulate --plan refuses a foreign plan
         print(f"plan written to {args.out}")
     return 0

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import os
 
+from ..errors import InputError
+from ..train import load_config
+from ..train.config import available_configs
+from ._options import add_ray_option
+
 NAME = "train"
 HELP = "train a TIRL policy (Double DQN + supervised contrastive imitation of ODrM*) from a config"
 
 
 def add_arguments(p) -> None:
-    from ..train.config import available_configs
-    from ._options import add_ray_option
-
     p.add_argument(
         "--config", required=True, help=f"committed config name ({', '.join(available_configs())}) or a JSON file"
     )
@@ -42,16 +44,15 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads))
-    import torch
+    import torch  # lazy: torch reads OMP_NUM_THREADS when it is imported, so after the line above
 
-    from ..errors import InputError
-    from ..train import Trainer, load_config
+    from ..train import Trainer  # lazy: imports torch, as above
 
     torch.set_num_threads(max(1, args.threads))
     config = load_config(args.config)
     changes = {}
     if args.network:
-        from ..policy import network_names
+        from ..policy import network_names  # lazy: imports torch, as above
 
         if args.network not in network_names():
             raise InputError(f"unknown network {args.network!r} (known: {', '.join(network_names())})")

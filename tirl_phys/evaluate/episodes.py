@@ -20,6 +20,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from .. import experts
 from ..grid.env import BatchGridEnv
 from ..judge import ERROR, SOLVED, TIMEOUT, first_violation
 from ..plan import Plan
@@ -165,8 +166,6 @@ def call_planner(scenario: Scenario, solver: str, epsilon: float | None, time_li
 
     ``options`` (``max_steps``, ``refine``) go to ``solve_detailed``; None values are left out.
     """
-    from .. import experts
-
     eps = 10.0 if epsilon is None else float(epsilon)
     options = {k: v for k, v in options.items() if v is not None}
     detailed = getattr(experts, "solve_detailed", None)

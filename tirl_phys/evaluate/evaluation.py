@@ -65,10 +65,6 @@ def _say(msg: str) -> None:
 def plan_runs(solver: SolverSpec, opts: EvalOptions) -> list[tuple[str, bool, list[int | None]]]:
     """[(run, deterministic, seeds)] for a solver; a run without randomness has the one seed None."""
     if solver.kind == "planner":
-        try:
-            from .. import experts  # noqa: F401
-        except ImportError as exc:
-            raise InputError(f"{solver.label}: the planners (tirl_phys.experts) are not available ({exc})") from None
         return [("main", True, [None])]
     out = []
     for run in runs_for(solver, opts.greedy_too):

@@ -32,11 +32,15 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from tqdm import tqdm
+
 from ..atomic import write_text_atomic
 from ..cluster import local_map
 from ..errors import InputError
 from ..experts.solver import EXECUTOR_ALIASES
+from ..scenario import Scenario
 from .journal import Journal
+from .plots import write_plots
 from .records import DEADLOCK, LIMIT, SOLVED, CaseRecord
 from .report import MARKDOWN, REPORT, build_report, fmt, markdown
 from .suites import Suite
@@ -74,9 +78,9 @@ def run_key(map_size, agents: int, case: int) -> str:
 def run_case(task: dict) -> tuple[dict, dict]:
     """One case in physics (worker side): (CaseRecord JSON, physics summary).  ``task`` is plain data (spawn-safe)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    # lazy: mujoco (the physics) only in the process that runs a case, after OMP_NUM_THREADS is set
     from ..physics.audit import audit
-    from ..physics.orca_executor import SUCCESS, TIME_LIMIT, OrcaConfig, OrcaExecutor
-    from ..scenario import Scenario
+    from ..physics.orca_executor import SUCCESS, TIME_LIMIT, OrcaConfig, OrcaExecutor  # lazy: as above
 
     w0, c0 = time.perf_counter(), time.process_time()
     sc = Scenario.from_dict(task["scenario"], task["name"])
@@ -130,8 +134,6 @@ def run_case(task: dict) -> tuple[dict, dict]:
 
 
 def _tasks(suite: Suite, opts: PhysicalOptions) -> list[dict]:
-    from ..scenario import Scenario
-
     out = []
     for s in suite.settings:
         for sc, case in zip(s.scenarios, s.cases):
@@ -173,8 +175,6 @@ def evaluate_physical(
         todo = [t for t in tasks if (t["map_size"], t["agents"], t["case"]) not in done]
         bar = None
         if opts.progress:
-            from tqdm import tqdm
-
             bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), unit="case", desc=f"{solver} physics")
 
         def finish(rec_json: dict, summary: dict) -> None:
@@ -193,8 +193,6 @@ def evaluate_physical(
     add_physics(report, runs_dir)
     write_text_atomic(out / REPORT, json.dumps(report, indent=1) + "\n")
     write_text_atomic(out / MARKDOWN, physical_markdown(report))
-    from .plots import write_plots
-
     write_plots([(solver, report)], out)
     return report
 

@@ -28,6 +28,9 @@ from concurrent.futures import FIRST_COMPLETED, wait
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
 
+from pebble import ProcessExpired, ProcessPool
+
+from ..cluster import ray_map
 from . import records as R
 from .episodes import planner_case, policy_episodes
 from .records import CaseRecord
@@ -117,7 +120,7 @@ def _one_thread() -> None:
     import sys
 
     if "torch" in sys.modules:  # only policies import torch; then one intra-op thread per process
-        import torch
+        import torch  # lazy: only where a policy has imported torch already
 
         if torch.get_num_threads() != 1:
             torch.set_num_threads(1)
@@ -182,8 +185,6 @@ def run_pool(tasks: Sequence[Task], h: Handler, workers: int, hard_limit: float 
     A killed planner task is recorded as a timeout for each of its cases; a worker that dies or a task
     that raises stops the evaluation with a RuntimeError naming the task.
     """
-    from pebble import ProcessExpired, ProcessPool
-
     ctx = mp_context()
     progress = ctx.Queue()
     shown: dict[int, float] = {}  # task id -> progress reported so far (replaced by whole cases when it ends)
@@ -267,7 +268,6 @@ def _ray_execute(task: Task) -> tuple[list[CaseRecord], TaskTime]:
 
 def run_ray(tasks: Sequence[Task], h: Handler, address: str) -> None:
     """Spread the tasks over a Ray cluster (``address`` "" lets ``ray.init`` find or start one)."""
-    from ..cluster import ray_map
 
     def on_result(task: Task, result) -> None:
         recs, spent = result

@@ -29,6 +29,7 @@ from ..baselines import BASELINES, GreedyPolicy, RandomPolicy
 from ..errors import InputError
 from ..experts.solver import EXECUTOR_ALIASES, PlannerSpec, parse_planner, planner_syntax
 from ..policy_loader import cached_policy, load_policy
+from ..shield import ORDERS, SHIELDS, shielded
 
 RUNS = ("main", "greedy")
 
@@ -79,8 +80,6 @@ def parse_solver(
     if (selection is not None or temperature is not None) and not text.startswith("policy:"):
         raise InputError("--selection and --temperature apply to policy:PATH solvers only")
     if shield is not None:
-        from ..shield import ORDERS, SHIELDS
-
         if not text.startswith("policy:"):
             raise InputError("--shield applies to policy:PATH solvers only")
         if shield not in SHIELDS:
@@ -139,8 +138,6 @@ def build_policy(spec: SolverSpec, run: str = "main"):
             raise ValueError("the random baseline has no greedy run")
         return RandomPolicy()
     if spec.kind == "policy" and spec.shield:
-        from ..shield import shielded
-
         return shielded(build_policy(dataclasses.replace(spec, shield=None), run), spec.shield, spec.shield_order)
     if spec.kind == "policy":
         base = cached_policy(spec.name)  # a checkpoint (*.pt: torch) or an ONNX export (*.onnx: onnxruntime)

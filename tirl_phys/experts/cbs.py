@@ -40,6 +40,7 @@ from heapq import heappop, heappush
 
 from ..scenario import Scenario
 from .lattice import Lattice
+from .odrmstar import solve_odrmstar
 from .result import CLOCKS, NoSolution, SearchTimeout, SolveResult, plan_from_cells
 
 NAME = "cbs"
@@ -213,8 +214,6 @@ class _CBS:
         if key in self._solvable or self.scenario is None:
             return
         self._check_time()  # the sub-search's set-up (tables for the pair) is not covered by its own budget
-        from .odrmstar import solve_odrmstar
-
         sc = self.scenario
         pair = sc.with_agents(sc.starts[list(key)], sc.goals[list(key)], name=f"{sc.name}-pair")
         budget = min(0.2, max(0.0, (self.deadline - self.clock()) / 10))

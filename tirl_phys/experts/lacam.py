@@ -36,6 +36,7 @@ from collections import deque
 from heapq import heappop, heappush
 
 import numpy as np
+from scipy.ndimage import label
 
 from ..scenario import Scenario
 from .pibt import NONE, GridInstance, _recursion_room, assign
@@ -135,8 +136,6 @@ def solve_lacam(
 
 def component_groups(scenario: Scenario) -> list[np.ndarray]:
     """Agent indices per free-space component, fewest agents (then fewest cells) first."""
-    from scipy.ndimage import label
-
     lab, _ = label(~np.asarray(scenario.obstacles, dtype=bool), structure=[[0, 1, 0], [1, 1, 1], [0, 1, 0]])
     comp = lab[scenario.starts[:, 0], scenario.starts[:, 1]]  # [N]
     sizes = np.bincount(lab.ravel())
