@@ -232,7 +232,8 @@ def test_malformed_and_out_of_map_orders_never_move_the_robot(broker, tmp_path):
         s = wait_for(lambda: (s := tw.last_state()) and s["errors"] and s)
         e = s["errors"][0]
         refs = {r["referenceKey"]: r["referenceValue"] for r in e["errorReferences"]}
-        assert e["errorType"] == "validationError" and refs == {"topic": "order", "field": "nodes[2].nodePosition.x"}
+        assert e["errorType"] == "validationError"
+        assert refs == {"topic": "order", "field": "nodes[2].nodePosition.x", "orderId": "o1"}
         assert "vehicle agv0" in e["errorDescription"] and s["orderId"] == ""
         tw.send("order", b"{not json")
         off = tw.order([(0, 0), (0, 1), (0, 2)], oid="o2")
@@ -366,3 +367,20 @@ def test_init_position_accepts_what_the_sensors_see(broker, tmp_path):
         assert abs(s["agvPosition"]["x"] - x) < 0.02  # ground-truth localisation: the pose is what it was
     finally:
         tw.close()
+
+
+def test_dispatch_reports_a_refused_order(broker, tmp_path, capsys):
+    tw = Twin(broker, LINE, tmp_path)
+    try:
+        elsewhere = tmp_path / "elsewhere.json"
+        Scenario.from_dict({"name": "line", "cell_size": 0.5, "grid": ["........", "........"],
+                            "starts": [[0, 3]], "goals": [[0, 5]]}).save(elsewhere)  # fmt: skip
+        code, out, err = run_cli(capsys, "dispatch", elsewhere, "--solver", "odrmstar", "--broker", str(broker),
+                                 "--timeout", "20", "--out", tmp_path / "d", "--no-progress")  # fmt: skip
+        assert code == 1, out + err
+        assert "a vehicle refused its order: agv0: noRouteError" in out
+        report = json.loads((tmp_path / "d" / "dispatch.json").read_text())
+        assert not report["finished"] and report["traversed"]["agv0"] == []
+    finally:
+        run = tw.close()
+    assert np.abs(run.trace.pose[:, 0, :2] - xy((0, 0))).max() < 0.005

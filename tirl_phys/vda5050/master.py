@@ -145,7 +145,7 @@ class Dispatcher:
                         grown.update(book.report(i, int(msg["lastNodeSequenceId"])))
                     for e in msg["errors"]:
                         refs = {r["referenceKey"]: r["referenceValue"] for r in e.get("errorReferences", [])}
-                        if e["errorType"] in ORDER_ERRORS and refs.get("orderId") in (book.order_ids[i], None):
+                        if e["errorType"] in ORDER_ERRORS and refs.get("orderId") == book.order_ids[i]:
                             line = f"{book.serials[i]}: {e['errorType']}: {e.get('errorDescription', '')}"
                             if line not in res.errors:
                                 res.errors.append(line)

@@ -21,6 +21,7 @@ reaches, in the order they happened.
 
 from __future__ import annotations
 
+import json
 import math
 import queue
 import time
@@ -99,6 +100,15 @@ def ruckig_from(p0: float, v0: float, a0: float, target: float | None, lim: Limi
     else:
         s[-1, 1:] = 0.0
     return s[:, 0].copy(), s[:, 1].copy(), s[:, 2].copy()
+
+
+def _peek(payload: bytes, key: str) -> str | None:
+    """``payload[key]`` as a string when the payload is a JSON object holding it (for error references)."""
+    try:
+        value = json.loads(payload).get(key)
+    except (ValueError, AttributeError, UnicodeDecodeError):
+        return None
+    return value if isinstance(value, str) else None
 
 
 def _scaled(lim: Limits, k: float) -> Limits:
@@ -259,8 +269,11 @@ class TwinExecutor(Executor):
             msg = incoming(parse(payload, name, v, self.serials[i]), name, v)
         except MessageError as exc:
             self.stats["invalid_in"] += 1
-            kind = "validationError"
-            lg.reject(error(kind, str(exc), {"topic": name, "field": exc.field}))
+            refs = {"topic": name, "field": exc.field}
+            oid = _peek(payload, "orderId")  # the master can tell which of its orders failed
+            if oid is not None:
+                refs["orderId"] = oid
+            lg.reject(error("validationError", str(exc), refs))
             if name == "order":
                 self.stats["orders_rejected"] += 1
             return
