@@ -78,14 +78,14 @@ def test_worker_processes_give_the_same_stream_as_in_process():
 def test_train_resume_continues_the_stream_exactly(tmp_path):
     from tirl_phys.train import Trainer
 
-    c = _config(updates=24, checkpoint_every=12, log_every=6)
+    c = _config(updates=10, checkpoint_every=5, log_every=5)  # 5 x 128 samples: the resume lands inside block 1
     full = Trainer(c, tmp_path / "full", progress=False, workers=0)
-    full.run(stop_after=24)
+    full.run(stop_after=10)
     part = Trainer(c, tmp_path / "part", progress=False, workers=0)
-    part.run(stop_after=12)
+    part.run(stop_after=5)
     resumed = Trainer(c, tmp_path / "part", progress=False, resume=True, workers=0)
-    assert resumed.stream.samples_seen == 12 * c.batch_expert
-    resumed.run(stop_after=12)
+    assert resumed.stream.samples_seen == 5 * c.batch_expert and resumed.stream.offset > 0
+    resumed.run(stop_after=5)
     for k, v in full.net.state_dict().items():
         assert np.array_equal(v.numpy(), resumed.net.state_dict()[k].numpy()), k
     assert full.stream.state_dict()["block"] == resumed.stream.state_dict()["block"]
@@ -112,3 +112,44 @@ def test_lacam_refine_labels_record_the_refining_expert():
     plan, status = ds.solve_expert_detailed(sc, 10.0, 2.0, "lacam:0.05")
     assert status == "solved" and plan.solver == "lacam:0.05"
     assert _config(demo_expert="lacam:0.5").demo_expert == "lacam:0.5"
+
+
+def test_relabel_round_labels_the_window_where_the_policy_loses_time():
+    from tirl_phys.policy import ObservationSpec, Policy, build_network
+    from tirl_phys.policy.selection import ActionSelection
+    from tirl_phys.train.relabel import relabel_round
+    from tirl_phys.train.stream import stream_scenario
+
+    c = _config()
+    spec = block_spec(c)
+    net = build_network("tirl", c.network_kwargs, seed=0)  # untrained: it wanders, so time is lost
+    policy = Policy.from_network(net, ObservationSpec(border="wall")).with_selection(ActionSelection("softmax", 1.0))
+    sc, _ = stream_scenario(spec, 0)
+    samples, stats = relabel_round(
+        policy, [sc], np.random.default_rng(0), "wall", 6, check_every=4, steps=6, max_steps=24
+    )
+    assert stats["rollouts"] == 1 and stats["windows"] + stats["revisits"] >= 1
+    assert stats["samples"] == len(samples) > 0
+    assert stats["samples"] % sc.num_agents == 0  # whole joint steps of the expert's plan
+    assert stats["waits"] == int((samples.label == STAY).sum())
+    assert 0 <= stats["yields"] <= stats["off_goal_waits"] <= stats["waits"]
+
+
+@pytest.mark.slow
+def test_relabels_are_capped_in_the_mix_and_resume_exactly(tmp_path):
+    from tirl_phys.train import Trainer
+
+    c = _config(updates=8, checkpoint_every=4, log_every=4, relabel_every=2, relabel_check_every=4, relabel_steps=4)
+    c = c.replace(env_max_steps=12, relabel_rollouts=1)  # short rollouts: the test is about the bookkeeping
+    full = Trainer(c, tmp_path / "full", progress=False, workers=0)
+    full.run(stop_after=8)
+    assert len(full.relabel_stats) == 4
+    assert 0 < full.relabels_seen <= 8 * int(c.relabel_fraction * c.batch_expert)
+    assert full.stream.samples_seen + full.relabels_seen == 8 * c.batch_expert
+    part = Trainer(c, tmp_path / "part", progress=False, workers=0)
+    part.run(stop_after=4)
+    resumed = Trainer(c, tmp_path / "part", progress=False, resume=True, workers=0)
+    resumed.run(stop_after=4)
+    assert resumed.relabels_seen == full.relabels_seen
+    for k, v in full.net.state_dict().items():
+        assert np.array_equal(v.numpy(), resumed.net.state_dict()[k].numpy()), k

@@ -165,7 +165,8 @@ class Trainer:
             )
         # on-policy relabels (DDG, tirl_phys.train.relabel): samples not yet served, consumed once like the stream
         self.relabel_pool = ds.ExpertSamples.empty(self.channels)
-        self.relabel_served = 0
+        self.relabel_served = 0  # served samples of the current pool
+        self.relabels_seen = 0  # relabelled samples served over the run
         self.relabel_stats: list[dict] = []
 
         # --- counters
@@ -397,6 +398,7 @@ class Trainer:
             return b.field, b.prev, b.position, b.label
         sl = slice(self.relabel_served, self.relabel_served + r)
         self.relabel_served += r
+        self.relabels_seen += r
         p = self.relabel_pool
         cat = np.concatenate
         return (
@@ -549,6 +551,50 @@ class Trainer:
         self._add_dagger(new)
         return len(new)
 
+    def relabel(self) -> dict:
+        """One DDG round (:mod:`tirl_phys.train.relabel`): roll out at the deployment selection on scenarios of the
+        stream's mix, label the windows where the expert's remaining makespan grew most (and revisited states),
+        and queue the samples (served once each, at most ``relabel_fraction`` of an expert minibatch)."""
+        import dataclasses
+
+        from .relabel import relabel_round
+        from .stream import stream_scenario
+
+        c = self.config
+        # scenarios from a block index range the stream itself never reaches (2**40 + round)
+        rnd = len(self.relabel_stats)
+        spec = dataclasses.replace(self.stream.spec, block=(1 << 40) + rnd)
+        first, _ = stream_scenario(spec, 0)
+        scs = [first]
+        j = 1
+        while len(scs) < c.relabel_rollouts and j < 64:  # one batched env: same map shape and team size
+            sc, _ = stream_scenario(spec, j)
+            j += 1
+            if sc.shape == first.shape and sc.num_agents == first.num_agents:
+                scs.append(sc)
+        policy = self.policy.with_selection(ActionSelection("softmax", c.relabel_temperature))
+        samples, stats = relabel_round(
+            policy,
+            scs,
+            self.rng,
+            c.border,
+            self.channels,
+            check_every=c.relabel_check_every,
+            steps=c.relabel_steps,
+            time_limit=c.relabel_time_limit,
+            max_steps=c.env_max_steps or None,
+        )
+        # drop what was already served from the pool, then queue the new samples
+        p = self.relabel_pool
+        rest = {k: getattr(p, k)[self.relabel_served :] for k in ds.ExpertSamples.__annotations__}
+        self.relabel_pool = ds.ExpertSamples(
+            **{k: np.concatenate([rest[k], getattr(samples, k)]) for k in ds.ExpertSamples.__annotations__}
+        )
+        self.relabel_served = 0
+        stats = dict(stats, round=rnd, update=self.updates, side=int(first.shape[0]), agents=first.num_agents)
+        self.relabel_stats.append(stats)
+        return stats
+
     def _add_dagger(self, demos: list[ds.Demo]) -> None:
         if not demos:
             return
@@ -592,6 +638,7 @@ class Trainer:
             "stream": self.stream.state_dict() if self.stream is not None else None,
             "relabel_pool": {k: getattr(self.relabel_pool, k) for k in ds.ExpertSamples.__annotations__},
             "relabel_served": self.relabel_served,
+            "relabels_seen": self.relabels_seen,
             "relabel_stats": list(self.relabel_stats),
             "dagger_demos": [
                 {"scenario": _scenario_state(d.scenario), "positions": d.plan.positions, "stage": d.stage}
@@ -632,6 +679,7 @@ class Trainer:
         if s.get("relabel_pool") is not None:
             self.relabel_pool = ds.ExpertSamples(**{k: np.asarray(v) for k, v in s["relabel_pool"].items()})
             self.relabel_served = int(s["relabel_served"])
+            self.relabels_seen = int(s["relabels_seen"])
             self.relabel_stats = list(s["relabel_stats"])
         # RNG streams last: nothing above may draw from them
         self.rng.bit_generator.state = s["rng"]
@@ -693,8 +741,8 @@ class Trainer:
                 if self.stream is not None:
                     st = self.stream
                     row.update(
-                        samples_seen=st.samples_seen + self.relabel_served,
-                        relabels_seen=self.relabel_served,
+                        samples_seen=st.samples_seen + self.relabels_seen,
+                        relabels_seen=self.relabels_seen,
                         stream_blocks=len(st.block_stats),
                         stream_produced=st.produced,
                         stream_produce_cpu_s=round(st.produce_cpu_s, 1),
@@ -703,6 +751,9 @@ class Trainer:
                 self._acc = {}
                 self._log(row)
                 bar.set_postfix(loss=f"{row['loss']:.3f}", acc=f"{row['expert_acc']:.2f}", stage=row["stage"])
+            if c.relabel_every and self.stream is not None and self.updates % c.relabel_every == 0:
+                st = self.relabel()
+                self._log({"update": self.updates, **{f"relabel_{k}": v for k, v in st.items()}})
             if c.dagger_every and self.updates % c.dagger_every == 0:
                 n = self.dagger()
                 self._dagger_round_sizes.append(n)
