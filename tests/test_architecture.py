@@ -2,13 +2,16 @@
 
 Units are the top-level modules ("core") and the subpackages.  A unit may import only from units of a
 lower layer (or itself); units of one layer are independent of each other (the grid and physics backends,
-the experts and the policy, ...).  Function-level imports count too: a lazy import is still a dependency.
+the experts and the policy, ...).  Function-level imports count too: a lazy import is still a dependency,
+so no circle may run through one, and each says why it is lazy (``# lazy: <reason>``: a heavy or optional
+dependency, an environment variable read at import) on its line, the line above or its last line.
 """
 
 from __future__ import annotations
 
 import ast
 import functools
+import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -101,13 +104,13 @@ def test_imports_go_down_the_layers_only():
 
 
 def test_no_import_circles():
-    """No circle among modules through module-level imports, and none among units through any import."""
+    """No circle among modules through any import (module level or inside a function), none among units."""
     graph = import_graph()
-    module_level = {m: {t for t, top in ts.items() if top} for m, ts in graph.items()}
+    any_level = {m: set(ts) for m, ts in graph.items()}  # a lazy import is still a dependency: no circle through it
     units: dict[str, set[str]] = defaultdict(set)
     for m, ts in graph.items():
         units[_unit(m)].update(_unit(t) for t in ts if _unit(t) != _unit(m))
-    for g in (module_level, units):
+    for g in (any_level, units):
         state: dict[str, int] = {}
 
         def visit(n: str, path: list[str], g=g, state=state) -> None:
@@ -129,3 +132,173 @@ def test_grid_and_physics_never_import_each_other():
     for mod, targets in import_graph().items():
         for target in targets:
             assert {_unit(mod), _unit(target)} != {"grid", "physics"}, f"{mod} imports {target}"
+
+
+# Function-level imports without a "# lazy:" reason in files whose owners had not finished their cleanup when
+# this check landed: (file, imported module) pairs.  The list only shrinks: a new unexplained lazy import fails.
+UNEXPLAINED: set[tuple[str, str]] = {
+    ("tirl_phys/commands/_safety.py", "..physics.obstacles"),
+    ("tirl_phys/commands/_safety.py", "..physics.safety"),
+    ("tirl_phys/commands/audit.py", "..atomic"),
+    ("tirl_phys/commands/audit.py", "..errors"),
+    ("tirl_phys/commands/audit.py", "..physics.audit"),
+    ("tirl_phys/commands/audit.py", "..physics.executors"),
+    ("tirl_phys/commands/audit.py", "..physics.margins"),
+    ("tirl_phys/commands/audit.py", "..physics.trace"),
+    ("tirl_phys/commands/audit.py", "..plan"),
+    ("tirl_phys/commands/audit.py", "._options"),
+    ("tirl_phys/commands/dispatch.py", "..atomic"),
+    ("tirl_phys/commands/dispatch.py", "..errors"),
+    ("tirl_phys/commands/dispatch.py", "..experts.solver"),
+    ("tirl_phys/commands/dispatch.py", "..physics.consts"),
+    ("tirl_phys/commands/dispatch.py", "..plan"),
+    ("tirl_phys/commands/dispatch.py", "..scenario"),
+    ("tirl_phys/commands/dispatch.py", "..vda5050.broker"),
+    ("tirl_phys/commands/dispatch.py", "..vda5050.master"),
+    ("tirl_phys/commands/dispatch.py", "..vda5050.orders"),
+    ("tirl_phys/commands/dispatch.py", "..vda5050.service"),
+    ("tirl_phys/commands/dispatch.py", "..vda5050.transport"),
+    ("tirl_phys/commands/dispatch.py", "._options"),
+    ("tirl_phys/commands/dispatch.py", "tqdm"),
+    ("tirl_phys/commands/export_vda5050.py", "..atomic"),
+    ("tirl_phys/commands/export_vda5050.py", "..errors"),
+    ("tirl_phys/commands/export_vda5050.py", "..physics.consts"),
+    ("tirl_phys/commands/export_vda5050.py", "..plan"),
+    ("tirl_phys/commands/export_vda5050.py", "..scenario"),
+    ("tirl_phys/commands/export_vda5050.py", "..validate"),
+    ("tirl_phys/commands/export_vda5050.py", "..vda5050.orders"),
+    ("tirl_phys/commands/lifelong.py", "..physics.fleet"),
+    ("tirl_phys/commands/lifelong.py", "..physics.margins"),
+    ("tirl_phys/commands/reproduce.py", "..experts"),
+    ("tirl_phys/commands/reproduce.py", "..physics.run"),
+    ("tirl_phys/commands/reproduce.py", "..scenario"),
+    ("tirl_phys/commands/simulate.py", "..errors"),
+    ("tirl_phys/commands/simulate.py", "..experts"),
+    ("tirl_phys/commands/simulate.py", "..physics.executors"),
+    ("tirl_phys/commands/simulate.py", "..physics.run"),
+    ("tirl_phys/commands/simulate.py", "..plan"),
+    ("tirl_phys/commands/simulate.py", "..scenario"),
+    ("tirl_phys/commands/twin.py", "..physics.fleet"),
+    ("tirl_phys/commands/twin.py", "..physics.margins"),
+    ("tirl_phys/commands/twin.py", "..scenario"),
+    ("tirl_phys/commands/twin.py", "..vda5050.broker"),
+    ("tirl_phys/commands/twin.py", "..vda5050.service"),
+    ("tirl_phys/commands/twin.py", "..vda5050.twin"),
+    ("tirl_phys/commands/validate.py", "..errors"),
+    ("tirl_phys/commands/validate.py", "..evaluate.suites"),
+    ("tirl_phys/commands/validate.py", "..experts.solver"),
+    ("tirl_phys/commands/validate.py", "..physics"),
+    ("tirl_phys/commands/validate.py", "..physics.campaign"),
+    ("tirl_phys/commands/validate.py", "..physics.executors"),
+    ("tirl_phys/commands/validate.py", "..physics.fleet"),
+    ("tirl_phys/commands/validate.py", "..physics.margins"),
+    ("tirl_phys/commands/validate.py", "..plan"),
+    ("tirl_phys/commands/validate.py", "..scenario"),
+    ("tirl_phys/commands/validate.py", "._options"),
+    ("tirl_phys/commands/validate.py", "._safety"),
+    ("tirl_phys/physics/agv.py", "mujoco"),
+    ("tirl_phys/physics/audit.py", ".agv"),
+    ("tirl_phys/physics/campaign.py", ".audit"),
+    ("tirl_phys/physics/campaign.py", ".run"),
+    ("tirl_phys/physics/campaign.py", "matplotlib.backends.backend_agg"),
+    ("tirl_phys/physics/campaign.py", "matplotlib.figure"),
+    ("tirl_phys/physics/campaign.py", "tqdm"),
+    ("tirl_phys/physics/executors/base.py", "tqdm"),
+    ("tirl_phys/physics/fleet.py", "."),
+    ("tirl_phys/physics/fleet.py", "mujoco"),
+    ("tirl_phys/physics/orca.py", "pyrvo"),
+    ("tirl_phys/physics/reference.py", ".."),
+    ("tirl_phys/physics/reference.py", "..atomic"),
+    ("tirl_phys/physics/reference.py", "..plan"),
+    ("tirl_phys/physics/reference.py", ".control"),
+    ("tirl_phys/physics/reference.py", ".executors"),
+    ("tirl_phys/physics/reference.py", "mujoco"),
+    ("tirl_phys/physics/reference.py", "numpy"),
+    ("tirl_phys/physics/render.py", "PIL"),
+    ("tirl_phys/physics/render.py", "imageio_ffmpeg"),
+    ("tirl_phys/physics/render.py", "tqdm"),
+    ("tirl_phys/physics/run.py", "."),
+    ("tirl_phys/physics/run.py", "..viz.rerun_log"),
+    ("tirl_phys/physics/run.py", ".render"),
+    ("tirl_phys/policy/onnx_export.py", ".."),
+    ("tirl_phys/policy/onnx_export.py", ".inference"),
+    ("tirl_phys/policy/onnx_export.py", "onnx"),
+    ("tirl_phys/policy/onnx_export.py", "onnxruntime"),
+    ("tirl_phys/policy/onnx_export.py", "torch"),
+    ("tirl_phys/registration.py", "gymnasium"),
+    ("tirl_phys/shield.py", ".distance"),
+    ("tirl_phys/shield.py", ".experts.pibt"),
+    ("tirl_phys/shield.py", ".policy.action_selection"),
+    ("tirl_phys/train/__init__.py", ".trainer"),
+    ("tirl_phys/train/dataset.py", "..atomic"),
+    ("tirl_phys/train/dataset.py", "..cluster"),
+    ("tirl_phys/train/dataset.py", "..experts"),
+    ("tirl_phys/train/dataset.py", "..experts.lacam"),
+    ("tirl_phys/train/dataset.py", "..experts.priority"),
+    ("tirl_phys/train/dataset.py", "tqdm"),
+    ("tirl_phys/train/export.py", "..policy"),
+    ("tirl_phys/train/relabel.py", "..rollout"),
+    ("tirl_phys/train/stream.py", "..benchmarks.families"),
+    ("tirl_phys/train/trainer.py", ".."),
+    ("tirl_phys/train/trainer.py", "..atomic"),
+    ("tirl_phys/train/trainer.py", "..cluster"),
+    ("tirl_phys/train/trainer.py", "..plan"),
+    ("tirl_phys/train/trainer.py", "..policy"),
+    ("tirl_phys/train/trainer.py", "..policy.policy_file"),
+    ("tirl_phys/train/trainer.py", ".export"),
+    ("tirl_phys/train/trainer.py", ".relabel"),
+    ("tirl_phys/train/trainer.py", ".stream"),
+    ("tirl_phys/train/trainer.py", "matplotlib"),
+    ("tirl_phys/train/trainer.py", "matplotlib.pyplot"),
+    ("tirl_phys/train/trainer.py", "torch"),
+    ("tirl_phys/train/trainer.py", "tqdm"),
+    ("tirl_phys/train/training_state.py", "torch"),
+    ("tirl_phys/vda5050/master.py", "numpy"),
+    ("tirl_phys/vda5050/service.py", "..physics"),
+}
+
+
+def function_level_imports() -> list[tuple[str, int, str, bool]]:
+    """(file, line, imported module, has a reason) of every function-level import of tirl_phys or a third party."""
+    out = []
+    for path in sorted(ROOT.rglob("*.py")):
+        text = path.read_text(encoding="utf-8")
+        lines = text.splitlines()
+        tree = ast.parse(text)
+        top = {id(n) for n in tree.body}
+        for node in tree.body:
+            if isinstance(node, (ast.If, ast.Try)):
+                top.update(id(n) for n in ast.walk(node))
+        for node in ast.walk(tree):
+            if not isinstance(node, (ast.Import, ast.ImportFrom)) or id(node) in top:
+                continue
+            if isinstance(node, ast.ImportFrom):
+                module = "." * node.level + (node.module or "")
+            else:
+                module = node.names[0].name
+            base = module.split(".")[0]
+            if base in sys.stdlib_module_names:  # the standard library is never heavy enough to need a reason
+                continue
+            first, last = node.lineno, node.end_lineno or node.lineno
+            said = (
+                "# lazy:" in lines[first - 1]
+                or "# lazy:" in lines[last - 1]
+                or (first >= 2 and lines[first - 2].strip().startswith("# lazy:"))
+            )
+            out.append((path.relative_to(ROOT.parent).as_posix(), first, module, said))
+    return out
+
+
+def test_function_level_imports_say_why():
+    bad = [
+        f"{f}:{line} imports {mod} inside a function without a '# lazy: <reason>' comment"
+        for f, line, mod, said in function_level_imports()
+        if not said and (f, mod) not in UNEXPLAINED
+    ]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_unexplained_list_only_names_real_unexplained_imports():
+    real = {(f, mod) for f, _, mod, said in function_level_imports() if not said}
+    stale = UNEXPLAINED - real
+    assert not stale, f"explained or gone now, remove from UNEXPLAINED: {sorted(stale)}"
