@@ -233,3 +233,25 @@ def test_export_vda5050_cli(tmp_path, capsys):
     plan.save(lone / "plan.json")
     code, _, err = run_cli(capsys, "export-vda5050", str(lone / "plan.json"), "--out", str(tmp_path / "z"))
     assert code == 2 and "--scenario" in err
+
+
+def test_incremental_release_equals_the_full_fixpoint():
+    from tirl_phys.benchmarks import load_dhc
+    from tirl_phys.experts import solve_detailed
+
+    case = load_dhc(40, 16)[3]
+    sc = Scenario(case.obstacles, case.starts, case.goals, 0.5, "x")
+    plan = solve_detailed(sc, "lacam", time_limit=10).plan
+    serials = [f"agv{i}" for i in range(16)]
+    inc, full = OrderBook(sc, plan, serials), OrderBook(sc, plan, serials)
+    rng = np.random.default_rng(0)
+    for _ in range(20000):  # robots report their released moves done in a random order
+        if inc.finished():
+            break
+        i = int(rng.integers(16))
+        if inc.progress[i] < inc.released[i]:
+            inc.report(i, 2 * int(inc.progress[i] + 1))
+            full.progress[i] = inc.progress[i]
+            full._advance()
+            assert np.array_equal(inc.released, full.released)
+    assert inc.finished()

@@ -60,6 +60,15 @@ class OrderBook:
         self.progress = np.zeros(N, dtype=np.int64)  # moves completed (from lastNodeSequenceId)
         self.update_ids = np.zeros(N, dtype=np.int64)
         self._stitch = np.zeros(N, dtype=np.int64)  # path index of each robot's last sent base node
+        # robot j -> the robots with a move waiting for j (and the members of their groups): who a report of j
+        # may release
+        self._waiting_on: list[set[int]] = [set() for _ in range(N)]
+        for i, ms in enumerate(self.graph.moves):
+            for mv in ms:
+                for j, _ in mv.deps:
+                    self._waiting_on[j].add(i)
+                    if mv.group >= 0:
+                        self._waiting_on[j].update(r for r, _ in self.graph.groups[mv.group])
         self._advance()
 
     # ------------------------------------------------------------------ release logic
@@ -75,28 +84,29 @@ class OrderBook:
     def _dep_met(self, i: int, k: int) -> bool:
         return all(L >= 0 and self.progress[j] >= L + 1 for j, L in self.graph.moves[i][k].deps)
 
-    def _advance(self) -> list[int]:
-        """Release every move whose dependencies are met (fixpoint); the robots whose base grew."""
+    def _advance(self, candidates=None) -> list[int]:
+        """Release the moves whose dependencies are met (of ``candidates``, default every robot); the robots
+        whose base grew.  Releasing changes no progress, so one pass per robot suffices; a rotation group is
+        released when its last member becomes ready."""
         moves, grown = self.graph.moves, set()
-        changed = True
-        while changed:
-            changed = False
-            for i in range(len(moves)):
+        for i in range(len(moves)) if candidates is None else sorted(candidates):
+            while int(self.released[i]) < len(moves[i]):
                 k = int(self.released[i])
-                if k >= len(moves[i]):
-                    continue
                 mv = moves[i][k]
                 if mv.group >= 0:
                     members = self.graph.groups[mv.group]
-                    if all(self.released[r] == kk and self._dep_met(r, kk) for r, kk in members):
-                        for r, _ in members:
-                            self.released[r] += 1
-                            grown.add(r)
-                        changed = True
+                    if not all(self.released[r] == kk and self._dep_met(r, kk) for r, kk in members):
+                        break
+                    for r, _ in members:
+                        self.released[r] += 1
+                        grown.add(r)
+                    # a member other than i may continue now: its next moves are looked at below
+                    grown.update(self._advance({r for r, _ in members if r != i}))
                 elif self._dep_met(i, k):
                     self.released[i] += 1
                     grown.add(i)
-                    changed = True
+                else:
+                    break
         return sorted(grown)
 
     def report(self, i: int, last_node_sequence_id: int) -> list[int]:
@@ -105,7 +115,7 @@ class OrderBook:
         if done <= self.progress[i]:
             return []
         self.progress[i] = min(done, len(self.graph.moves[i]))
-        return self._advance()
+        return self._advance(self._waiting_on[i])
 
     def finished(self) -> bool:
         return all(int(self.progress[i]) >= len(m) for i, m in enumerate(self.graph.moves))

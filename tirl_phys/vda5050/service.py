@@ -11,7 +11,6 @@ order states, errors and traffic figures).
 from __future__ import annotations
 
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -101,10 +100,6 @@ def run_twin(scenario, out, address: BrokerAddress | None, twin: TwinConfig, *, 
     traffic = TrafficLog(out / TRAFFIC)
     ex = TwinExecutor(scenario, config, fleet=fleet, twin=twin)
     session = VehicleSession(ex, address, traffic)
-    # the physics thread holds the GIL most of the time: hand it to the MQTT threads after 1 ms, not 5, so a
-    # message published (or arrived) waits less for its network thread
-    switch = sys.getswitchinterval()
-    sys.setswitchinterval(min(switch, 0.001))
     try:
         ex.start()
         session.connect()
@@ -117,7 +112,6 @@ def run_twin(scenario, out, address: BrokerAddress | None, twin: TwinConfig, *, 
         ex.serve(stop=stop)
         session.close()
     finally:
-        sys.setswitchinterval(switch)
         traffic.close()
         if broker is not None:
             broker.stop()
