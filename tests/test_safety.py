@@ -219,3 +219,17 @@ def test_predict_pose_integrates_the_pending_commands():
     assert out[0, 0] == pytest.approx(3 * 0.004) and out[1, 0] == pytest.approx(0.004)
     assert out[:, 1:] == pytest.approx(0.0)
     assert math.isclose(predict_pose(pose, pending, np.array([0, 0]), 0.04, 0.16, 0.01)[0, 0], 0.0)
+
+
+def test_sector_scan_casts_only_the_beams_towards_the_field_and_equals_the_full_scan_there():
+    scene = build_scene(_scenario())
+    spec = ScannerSpec(beams=120, range_noise=0.0)
+    pose = _poses(scene, [0.0, math.pi, 0.5])
+    full = Scanner(scene.model, scene.body, scene.geom_robot, spec).scan(scene.data, pose).copy()
+    s = Scanner(scene.model, scene.body, scene.geom_robot, spec)
+    part = s.scan(scene.data, pose, sector=np.array([1.0, -1.0, 0.0]), half_angle=math.radians(50))
+    fwd = np.abs(s.angles) <= math.radians(50)
+    rev = np.abs(np.angle(np.exp(1j * (s.angles - math.pi)))) <= math.radians(50)
+    assert np.array_equal(part[0, fwd], full[0, fwd]) and np.all(np.isinf(part[0, ~fwd]))
+    assert np.array_equal(part[1, rev], full[1, rev]) and np.all(np.isinf(part[1, ~rev]))
+    assert np.array_equal(part[2], full[2])

@@ -422,7 +422,11 @@ class SafetyLayer:
         )
         reach = float(max(warn.max() + agv.half_length, turn.max(), agv.circumradius)) + 0.05
         # standing robots have no travel field: only moving or turning ones scan
-        ranges = self.scanner.scan(d, true, t, cutoff=reach, active=(direction != 0) | (turn > 0))
+        # a travel field only uses the beams towards it (its corners seen from the centre, plus two beams)
+        half = math.atan2(agv.half_width + sp.side_margin, agv.half_length) + 2 * (2 * math.pi / sp.scanner.beams)
+        sector = np.where(turn > 0, 0.0, direction)
+        ranges = self.scanner.scan(d, true, t, cutoff=reach, active=(direction != 0) | (turn > 0), sector=sector,
+                                   half_angle=half)  # fmt: skip
         if np.any(self.group >= 0):
             owner = ex.scene.geom_robot[np.maximum(self.scanner.hit_geom, 0)]  # [N, B] robot hit (-1: none)
             partner = (owner >= 0) & (self.scanner.hit_geom >= 0)

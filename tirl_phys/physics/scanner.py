@@ -118,10 +118,15 @@ class Scanner:
         self._size = m.geom_size[self._geoms]  # [G, 3]
         self._rbound = m.geom_rbound[self._geoms]
         self._owner = np.asarray(robot_geom)[self._geoms]  # [G] robot index or -1
+        body = m.geom_bodyid[self._geoms]
+        # geoms welded to the world (shelves, walls) never move: their poses are read once per run
+        self._moving = (m.body_weldid[body] != 0) | (m.body_mocapid[body] >= 0)  # robots, mocap obstacles
+        self._pose_cache = None
         # the mj_multiRay reference sees the same geoms: solid ones in group 0-5 (all), minus non-solid by group
         self._groups = None
 
     def reset(self) -> None:
+        self._pose_cache = None
         self.ranges[:] = np.inf
         self.hit_geom[:] = -1
         self._next = 0.0
@@ -132,12 +137,16 @@ class Scanner:
         return time >= self._next - 1e-9
 
     def scan(self, data: mujoco.MjData, pose: np.ndarray, time: float | None = None,
-             cutoff: float | None = None, active: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+             cutoff: float | None = None, active: np.ndarray | None = None,
+             sector: np.ndarray | None = None, half_angle: float = math.pi) -> np.ndarray:  # fmt: skip
         """Scan from the true poses float[N, 3] (x, y, yaw); returns ranges float[N, B] (m, inf: nothing).
 
         With ``time`` given, a scan is only taken when its cycle is due (otherwise the last scan is returned).
         ``cutoff`` (m, <= max_range): returns farther than this are not needed (the largest field) and read inf.
         ``active`` bool[N]: only these robots scan (the others' fields are off: standing robots); all by default.
+        ``sector`` float[N] (+1 forward, -1 backward, 0 all around) with ``half_angle`` (rad): the beams outside
+        +-half_angle of that direction are not cast (they read inf): a travel field only uses the beams that
+        can reach it, so a moving robot casts a third of them (the batched caster only).
         ``data`` must hold the current kinematics (after mj_step / mj_forward)."""
         if time is not None:
             if not self.due(time):
@@ -148,7 +157,7 @@ class Scanner:
         if self.method == "mujoco":
             self._scan_mujoco(data, pose, reach, on)
         else:
-            self._scan_batched(data, pose, reach, on)
+            self._scan_batched(data, pose, reach, on, sector, half_angle)
         sp = self.spec
         if sp.range_noise > 0:
             hit = np.isfinite(self.ranges)
@@ -187,17 +196,23 @@ class Scanner:
             self.ranges[i] = r
             self.hit_geom[i] = np.where(bad, -1, gid)
 
-    def _scan_batched(self, data: mujoco.MjData, pose: np.ndarray, reach: float, on: np.ndarray) -> None:
-        N, B = len(pose), self.spec.beams
+    def _scan_batched(self, data: mujoco.MjData, pose: np.ndarray, reach: float, on: np.ndarray,
+                      sector: np.ndarray | None, half_angle: float) -> None:  # fmt: skip
+        N = len(pose)
         h = self.spec.height
         G = self._geoms
-        gpos = data.geom_xpos[G]  # [G, 3]
-        gmat = data.geom_xmat[G].reshape(-1, 3, 3)  # [G, 3, 3] columns: the geom's axes in the world
+        if self._pose_cache is None:
+            self._pose_cache = (data.geom_xpos[G].copy(), data.geom_xmat[G].reshape(-1, 3, 3).copy())
+        gpos, gmat = self._pose_cache  # [G, 3], [G, 3, 3] (columns: the geom's axes in the world)
+        mv = self._moving
+        gpos[mv] = data.geom_xpos[G[mv]]
+        gmat[mv] = data.geom_xmat[G[mv]].reshape(-1, 3, 3)
         # geoms that cross the scan plane (bounding sphere) and lie within reach of the robot, not its own
         near_plane = np.abs(gpos[:, 2] - h) <= self._rbound
         rx = pose[:, None, 0] - gpos[None, :, 0]  # [N, G]
         ry = pose[:, None, 1] - gpos[None, :, 1]
-        d = np.hypot(rx, ry)
+        centre = np.hypot(rx, ry)
+        d = centre.copy()
         # boxes: the distance to their footprint in the plane (the bounding circle of a long shelf or the border
         # wall is far too loose); a box tilted out of the plane keeps its bounding circle
         upright = self._type == _BOX
@@ -209,22 +224,50 @@ class Scanner:
             d[:, upright] = np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0)) - self._rbound[upright]
         cand = (d < reach + self._rbound[None]) & near_plane[None] & (self._owner[None] != np.arange(N)[:, None])
         cand &= on[:, None]
-        ri, gi = np.nonzero(cand)  # pairs, sorted by robot
         self.ranges[:] = np.inf
         self.hit_geom[:] = -1
+        if sector is None:
+            sector = np.zeros(N)
+        full = sector == 0
+        if np.any(cand[full]):
+            self._cast(pose, gpos, gmat, cand & full[:, None], np.arange(self.spec.beams), reach)
+        part = ~full
+        if np.any(cand[part]) and half_angle < math.pi:
+            # beams within +-half_angle of the travel direction, and geoms whose bounding circle reaches that sector
+            fwd = np.flatnonzero(np.abs(self.angles) <= half_angle)
+            rev = np.flatnonzero(np.abs(np.angle(np.exp(1j * (self.angles - math.pi)))) <= half_angle)
+            bearing = np.arctan2(-ry, -rx) - pose[:, 2:3]  # [N, G] geom centre seen from the robot, robot frame
+            for sign, idx in ((1.0, fwd), (-1.0, rev)):
+                who = part & (sector == sign)
+                if not who.any() or len(idx) == 0:
+                    continue
+                off = np.abs(np.angle(np.exp(1j * (bearing - (0.0 if sign > 0 else math.pi)))))
+                spread = np.arcsin(np.clip(self._rbound[None] / np.maximum(centre, 1e-9), 0.0, 1.0))
+                spread = np.where(centre <= self._rbound[None], math.pi, spread)
+                in_sector = off <= half_angle + spread + 1e-9
+                self._cast(pose, gpos, gmat, cand & who[:, None] & in_sector, idx, reach)
+        elif np.any(cand[part]):
+            self._cast(pose, gpos, gmat, cand & part[:, None], np.arange(self.spec.beams), reach)
+
+    def _cast(self, pose, gpos, gmat, cand: np.ndarray, beams: np.ndarray, reach: float) -> None:
+        """Cast beams int[K] of the robots with candidate geoms (cand bool[N, G]) and write their ranges."""
+        ri, gi = np.nonzero(cand)  # pairs, sorted by robot
         if len(ri) == 0:
             return
+        h = self.spec.height
+        N, K = len(pose), len(beams)
+        cb, sb = self.cos[beams], self.sin[beams]
         th = pose[:, 2:3]
         c, s = np.cos(th), np.sin(th)
-        vx = (c * self.cos - s * self.sin)[ri]  # [P, B] world beam directions (horizontal: z = 0)
-        vy = (s * self.cos + c * self.sin)[ri]
+        vx = (c * cb - s * sb)[ri]  # [P, K] world beam directions (horizontal: z = 0)
+        vy = (s * cb + c * sb)[ri]
         origin = np.concatenate([pose[:, :2], np.full((N, 1), h)], axis=1)  # [N, 3]
         R = gmat[gi]  # [P, 3, 3]
         lo = np.einsum("pij,pi->pj", R, origin[ri] - gpos[gi])  # [P, 3] origin in the geom frame
         # directions in the geom frame, one component at a time: ld_j = R[0, j] vx + R[1, j] vy
-        ld = [R[:, 0, j, None] * vx + R[:, 1, j, None] * vy for j in range(3)]  # 3 x [P, B]
+        ld = [R[:, 0, j, None] * vx + R[:, 1, j, None] * vy for j in range(3)]  # 3 x [P, K]
         size = self._size[gi]  # [P, 3]
-        t = np.full((len(ri), B), np.inf)
+        t = np.full((len(ri), K), np.inf)
         typ = self._type[gi]
         with np.errstate(divide="ignore", invalid="ignore"):
             for kind, fn in ((_BOX, _slab), (_CYL, _cylinder), (_SPHERE, _sphere)):
@@ -236,11 +279,11 @@ class Scanner:
         t[~(t <= reach)] = np.inf
         starts = np.flatnonzero(np.r_[True, ri[1:] != ri[:-1]])  # first pair of each robot
         robots = ri[starts]
-        best = np.minimum.reduceat(t, starts, axis=0)  # [n, B]
-        self.ranges[robots] = best
-        arg = _argmin_segments(t, starts)  # [n, B] pair index of each beam's nearest hit
-        geom = G[gi[arg]]
-        self.hit_geom[robots] = np.where(np.isfinite(best), geom, -1)
+        best = np.minimum.reduceat(t, starts, axis=0)  # [n, K]
+        self.ranges[robots[:, None], beams[None, :]] = best
+        arg = _argmin_segments(t, starts)  # [n, K] pair index of each beam's nearest hit
+        geom = self._geoms[gi[arg]]
+        self.hit_geom[robots[:, None], beams[None, :]] = np.where(np.isfinite(best), geom, -1)
 
     def points(self, ranges: np.ndarray | None = None) -> np.ndarray:
         """Returns float[N, B, 2] in each robot's own frame (x forward, y left); no return: inf."""
@@ -273,8 +316,13 @@ def _slab(lo: np.ndarray, ld: list, size: np.ndarray) -> np.ndarray:
     """Ray-box distances float[P, B]: origins lo float[P, 3] and directions ld (3 x float[P, B]) in the box frame."""
     a0, b0 = _interval(lo[:, 0], ld[0], size[:, 0])
     a1, b1 = _interval(lo[:, 1], ld[1], size[:, 1])
+    lo_t, hi_t = np.maximum(a0, a1), np.minimum(b0, b1)
+    flat = np.abs(ld[2]).max(axis=1) < 1e-3  # [P] (nearly) upright: a horizontal ray stays at its height
+    if flat.all():  # within the box's height for its whole length in the box, or never: no z interval needed
+        inside = np.abs(lo[:, 2]) <= size[:, 2]
+        return np.where(inside[:, None], _entry(lo_t, hi_t), np.inf)
     a2, b2 = _interval(lo[:, 2], ld[2], size[:, 2])
-    return _entry(np.maximum(np.maximum(a0, a1), a2), np.minimum(np.minimum(b0, b1), b2))
+    return _entry(np.maximum(lo_t, a2), np.minimum(hi_t, b2))
 
 
 def _cylinder(lo: np.ndarray, ld: list, size: np.ndarray) -> np.ndarray:
