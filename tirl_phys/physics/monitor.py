@@ -9,6 +9,14 @@ tilt (rad) and wheel slip (m/s).  Footprint distances are exact rectangle distan
 disjoint convex polygons), computed exactly at every physics step whenever a pair could be within
 ``EXACT_BELOW`` and at every sample otherwise; obstacles (and the border wall) are the obstacle cells and the
 cells outside the map within one cell of a robot.
+
+Everything is numpy over all robots, linear in their number: robot pairs come from a uniform hash of the
+robot centres into buckets of side ``h`` (the cell size, at least twice the circumradius plus twice
+``EXACT_BELOW``): only robots in the same or neighbouring buckets can be closer than ``h``, and every other
+pair is at least ``h - 2 R`` apart, above the exact band.  A sample (``exact``) whose nearest hashed pair is
+not provably the nearest of all doubles the bucket side until it is, so the recorded minimum is the
+all-pairs minimum (same pair, same value) as before; obstacles come from the map's own cells (the 3 x 3
+block around each robot).
 """
 
 from __future__ import annotations
@@ -17,13 +25,52 @@ import math
 
 import numpy as np
 
-from .footprint import min_clearance
+from .footprint import box_distance
 
 #: pairs that could be closer than this (m) are measured exactly at every physics step
 EXACT_BELOW = 0.05
 _SX = np.array([1.0, -1.0, -1.0, 1.0])
 _SY = np.array([1.0, 1.0, -1.0, -1.0])
 _NEIGHBOURS = np.array([(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)])  # [9, 2] (own cell too: a crash)
+#: bucket offsets that pair each bucket with itself and its 8 neighbours exactly once
+_HALF_NEIGHBOURS = ((0, 0), (1, -1), (1, 0), (1, 1), (0, 1))
+
+
+def near_pairs(xy: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Robot pairs (i < j, int[P] each, in lexicographic order) whose centres xy float[N, 2] share a bucket of a
+    uniform grid of side ``h`` or lie in neighbouring buckets: every pair closer than ``h`` is among them.
+
+    O(N log N + P): centres sorted by bucket, then, per neighbour offset, each robot's run of robots in the
+    offset bucket found by binary search and expanded.
+    """
+    N = len(xy)
+    b = np.floor(xy / h).astype(np.int64)  # [N, 2] bucket coordinates
+    b -= b.min(0) - 1  # >= 1, so that the offsets below stay >= 0
+    span = int(b[:, 1].max()) + 2
+    key = b[:, 0] * span + b[:, 1]  # [N] one integer per bucket
+    order = np.argsort(key, kind="stable")
+    skey = key[order]
+    rank = np.empty(N, dtype=np.int64)
+    rank[order] = np.arange(N)
+    I, J = [], []
+    for dx, dy in _HALF_NEIGHBOURS:
+        target = key + dx * span + dy  # [N] the bucket each robot pairs with
+        hi = np.searchsorted(skey, target, "right")
+        # own bucket: each unordered pair once (partners after the robot in sorted order)
+        lo = rank + 1 if (dx, dy) == (0, 0) else np.searchsorted(skey, target, "left")
+        n = np.maximum(hi - lo, 0)
+        total = int(n.sum())
+        if total == 0:
+            continue
+        owner = np.repeat(np.arange(N), n)
+        offset = np.arange(total) - np.repeat(np.cumsum(n) - n, n)  # position inside each robot's run
+        I.append(owner)
+        J.append(order[np.repeat(lo, n) + offset])
+    if not I:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    i, j = np.concatenate(I), np.concatenate(J)
+    k = np.unique(np.minimum(i, j) * N + np.maximum(i, j))  # sorted: the all-pairs (triu) order
+    return k // N, k % N
 
 
 class Monitor:
@@ -49,7 +96,9 @@ class Monitor:
         self._cell = c
         self._H = H
         self._R = float(np.hypot(half_length, half_width))
-        self._pair_cache = None
+        # bucket side of the pair hash: a cell (robots on distinct cells rarely share a bucket), and wide enough
+        # that every pair outside the hash is above the exact band
+        self._h = max(c, 2 * self._R + 2 * EXACT_BELOW)
         # the farthest a robot can move in one physics step (twice its top speed: margin for a knock); a lower
         # bound computed now stays a bound for the next k steps after subtracting k of these per robot
         self._travel = float(step_travel)
@@ -83,11 +132,9 @@ class Monitor:
         s = self._int
         N = len(pose)
         if N > 1 and (exact or self._skip_pairs <= 0):
-            i, j = self._pairs(N)
-            d2 = (pose[i, 0] - pose[j, 0]) ** 2 + (pose[i, 1] - pose[j, 1]) ** 2
-            lb = math.sqrt(d2.min()) - 2 * self._R  # no pair is closer than this
+            i, j, d2, lb = self._near(pose, self._h)
             if exact or lb < EXACT_BELOW:
-                d, pair = min_clearance(pose, self._hl, self._hw)
+                d, pair = self._pair_clearance(pose, i, j, d2, exact)
                 if d < s["clearance"]:
                     s["clearance"], s["pair"] = d, pair
             # two robots close in at most 2 travels a step: skip until the bound could reach EXACT_BELOW
@@ -102,10 +149,34 @@ class Monitor:
         else:
             self._skip_obstacles -= 1
 
-    def _pairs(self, N: int):
-        if self._pair_cache is None or self._pair_cache[0] != N:
-            self._pair_cache = (N, np.triu_indices(N, 1))
-        return self._pair_cache[1]
+    def _near(self, pose: np.ndarray, h: float):
+        """Hashed pairs (i, j), their squared centre distances and a lower bound on every pair's clearance (m)."""
+        i, j = near_pairs(pose[:, :2], h)
+        d2 = (pose[i, 0] - pose[j, 0]) ** 2 + (pose[i, 1] - pose[j, 1]) ** 2  # [P]
+        nearest = min(math.sqrt(d2.min()), h) if len(i) else h  # pairs outside the hash are >= h apart
+        return i, j, d2, nearest - 2 * self._R
+
+    def _pair_clearance(self, pose: np.ndarray, i, j, d2, exact: bool) -> tuple[float, tuple[int, int]]:
+        """Smallest footprint distance over all pairs -> (m, (i, j)): the all-pairs argmin, found in the hash.
+
+        Only pairs whose lower bound (centre distance minus twice the circumradius) can beat the best upper
+        bound (centre distance minus twice the inradius) are measured.  The hashed minimum is the global one
+        when it is at most ``h - 2 R`` (no pair outside the hash comes closer); a sample that cannot show this
+        (no robots near each other) widens the hash until it can.
+        """
+        h, N = self._h, len(pose)
+        while True:
+            if len(i):
+                centre = np.sqrt(d2)
+                upper = centre.min() - 2 * min(self._hl, self._hw)
+                cand = np.flatnonzero(centre - 2 * self._R <= upper)
+                d = box_distance(pose[i[cand]], pose[j[cand]], self._hl, self._hw)
+                k = int(np.argmin(d))
+                best = float(d[k]), (int(i[cand[k]]), int(j[cand[k]]))
+                if not exact or best[0] <= h - 2 * self._R or len(i) == N * (N - 1) // 2:
+                    return best
+            h *= 2.0
+            i, j, d2, _ = self._near(pose, h)
 
     def obstacle_clearance(self, pose: np.ndarray, below: float | None = None, bound: bool = False):
         """Smallest distance from any footprint to an obstacle or wall cell next to it -> (m, robot, (row, col)).
@@ -136,7 +207,12 @@ class Monitor:
             keep = np.flatnonzero(lb < below)
             if len(keep) == 0:
                 return (np.inf, -1, (-1, -1), lb_min) if bound else (np.inf, -1, (-1, -1))
-            robot, cells, cx, cy, px, py = robot[keep], cells[keep], cx[keep], cy[keep], px[keep], py[keep]
+        else:
+            # all of them, but only squares whose lower bound can beat the best upper bound (centre distance minus
+            # the inradius); exact while that bound is positive (a disjoint pair), so not pruned below it
+            upper = float(lb.min()) + self._R - min(self._hl, self._hw)
+            keep = np.flatnonzero(lb <= upper) if upper > 0 else np.arange(len(lb))
+        robot, cells, cx, cy, px, py = robot[keep], cells[keep], cx[keep], cy[keep], px[keep], py[keep]
         yaw = pose[robot, 2]
         cth, sth = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
         a, b = self._hl, self._hw

@@ -5,9 +5,15 @@ visual line boxes exactly on the cell borders; obstacles as collision boxes (cel
 maximal row runs, then runs stacked over identical column spans, so an 80x80 map compiles to a few
 hundred boxes instead of ~1900; each box's name gives its cell range); a wall around the map (the
 physical border, as in the observations' default ``border="wall"``); one flat, non-colliding goal
-disc per robot in its colour; N AGVs attached from ``assets/agv/agv.xml`` with prefixes "agv{i}/",
-placed on their start cells facing +x (yaw 0).  All ids the executor and audit need are resolved
-once here, so the control loop never looks up a name.
+disc per robot in its colour; N AGVs instanced from ``assets/agv/agv.xml`` with prefixes "agv{i}/",
+placed on their start cells facing +x (yaw 0).  All ids the executor and audit need are resolved once here,
+so the control loop never looks up a name.
+
+Contacts are what is physical: wheels and casters with the floor (casters frictionless: condim 1 with
+priority), chassis boxes with chassis boxes and with obstacle boxes; nothing else is paired (contype /
+conaffinity bits in :mod:`.consts`).  Constraint islands stay on (``mjDSBL_ISLAND`` is never set: every
+robot is its own island unless it touches another).  Build time is linear in the number of robots
+(:func:`_fleet_spec`): 1,024 robots on a 160x160 warehouse build in about 4 s, most of it ``compile``.
 """
 
 from __future__ import annotations
@@ -126,6 +132,86 @@ def _box(body, name: str, center_xy, half_xy, height: float, rgba, group: int, c
     )
 
 
+def _simple_template(robot: mujoco.MjSpec) -> bool:
+    """True when the asset holds only bodies, geoms, joints (sites, cameras, lights) and joint actuators."""
+    extras = ("sensors", "tendons", "equalities", "excludes", "pairs", "flexes", "skins", "keys", "plugins")
+    if any(len(getattr(robot, e)) for e in extras):
+        return False
+    return all(a.trntype == mujoco.mjtTrn.mjTRN_JOINT for a in robot.actuators)
+
+
+def _subtree(body):
+    """The body and every element below it (bodies depth first, then their geoms, joints, sites, ...)."""
+    yield body
+    for kind in ("joints", "geoms", "sites", "cameras", "lights"):
+        yield from getattr(body, kind)
+    for child in body.bodies:
+        yield from _subtree(child)
+
+
+def _fleet_spec(robot: mujoco.MjSpec, n: int) -> tuple[mujoco.MjSpec, list]:
+    """A spec of ``n`` copies of the robot template, robot i's names prefixed "{i}/"; also the n base bodies.
+
+    ``MjSpec.attach`` and every ``add_*`` cost time proportional to the size of the spec they grow (measured
+    on mujoco 4.0.1: attaching the AGV once per robot took 10 ms a robot at 256 robots and 25 s for 1,024), so
+    the fleet is grown by doubling: a block of 2^k robots is a copy of the 2^(k-1) block attached to itself,
+    and the fleet is the blocks of n's binary digits; that is linear in n (0.2 s for 1,024 robots).  Elements
+    come out robot by robot in the order of the per-robot attach (the compiled model is the same, field for
+    field); the robots are then renamed "{i}/" in that order and the caller attaches the fleet once.
+    """
+    one = robot.copy()
+    blocks = [one]  # blocks[k]: 2**k robots
+    while 2 ** len(blocks) <= n:
+        block = blocks[-1].copy()
+        block.attach(blocks[-1].copy(), prefix=f"d{len(blocks)}/", frame=block.worldbody.add_frame())
+        blocks.append(block)
+    bits = [k for k in range(len(blocks) - 1, -1, -1) if n >> k & 1]
+    fleet = blocks[bits[0]]
+    for k in bits[1:]:
+        fleet.attach(blocks[k].copy(), prefix=f"b{k}/", frame=fleet.worldbody.add_frame())
+    roots = list(fleet.worldbody.bodies)  # robot order = tree order = compiled order
+    per = len(robot.worldbody.bodies)
+    acts = list(fleet.actuators)
+    na = len(robot.actuators)
+    for i in range(n):
+        renamed: dict[str, str] = {}
+        for top, tmpl in zip(roots[i * per : (i + 1) * per], robot.worldbody.bodies):
+            for src, dst in zip(_subtree(tmpl), _subtree(top)):
+                if src.name:
+                    renamed[dst.name] = f"{i}/{src.name}"
+                    dst.name = renamed[dst.name]
+        for src, dst in zip(robot.actuators, acts[i * na : (i + 1) * na]):
+            dst.name = f"{i}/{src.name}"
+            dst.target = renamed[dst.target]
+    return fleet, roots
+
+
+def _place_robots(spec: mujoco.MjSpec, robot: mujoco.MjSpec, starts_xy: np.ndarray) -> None:
+    """N copies of ``robot`` on ``starts_xy`` float[N, 2] (z 0, facing +x), named "agv{i}/..." and painted."""
+    n = len(starts_xy)
+    if n == 0:
+        return
+    coloured = set(consts.COLOURED_GEOMS)
+    if not _simple_template(robot):  # sensors, tendons, ...: name references the renaming does not follow
+        for i, (x, y) in enumerate(starts_xy):
+            prefix = consts.ROBOT_PREFIX.format(i)
+            frame = spec.worldbody.add_frame(pos=[float(x), float(y), 0.0])
+            spec.attach(robot.copy(), prefix=prefix, frame=frame)  # a copy: a spec attaches by reference once
+            for gname in coloured:
+                spec.geom(prefix + gname).rgba = list(robot_color(i))
+        return
+    fleet, roots = _fleet_spec(robot, n)
+    per = len(robot.worldbody.bodies)
+    for k, top in enumerate(roots):
+        i = k // per
+        top.pos = [float(starts_xy[i, 0]), float(starts_xy[i, 1]), 0.0] + np.asarray(top.pos)
+        for el in _subtree(top):
+            if el.name.split("/", 1)[1] in coloured and hasattr(el, "rgba"):
+                el.rgba = list(robot_color(i))
+    prefix = consts.ROBOT_PREFIX.format("")
+    spec.attach(fleet, prefix=prefix.removesuffix("/"), frame=spec.worldbody.add_frame())
+
+
 def build_scene(
     scenario: Scenario, agv: AgvParams | None = None, sim_dt: float = 0.005, check_fit: bool = True
 ) -> Scene:
@@ -155,7 +241,9 @@ def build_scene(
     spec.stat.extent = float(max(H, W) * c)
     world = spec.worldbody
 
-    # floor: only wheels and casters touch it (FLOOR_BIT); margin of one cell around the map
+    # floor: only wheels and casters touch it (FLOOR_BIT); margin of one cell around the map.  The chassis box
+    # (15 mm above the floor) is not paired with it: a box-plane test per robot and physics step that never
+    # finds a contact while a robot stands (a robot that tips over shows in the monitor's tilt instead)
     world.add_geom(
         name=consts.FLOOR_GEOM,
         type=mujoco.mjtGeom.mjGEOM_PLANE,
@@ -165,8 +253,7 @@ def build_scene(
         size=[W * c / 2 + 2 * c, H * c / 2 + 2 * c, c],
         rgba=list(FLOOR_RGBA),
         contype=0,
-        # BODY_BIT too: a robot knocked over lands on its chassis instead of falling through the floor
-        conaffinity=consts.FLOOR_BIT | consts.BODY_BIT,
+        conaffinity=consts.FLOOR_BIT,
         group=consts.GROUP_SCENE,
     )
     world.add_light(
@@ -258,17 +345,11 @@ def build_scene(
             group=consts.GROUP_MARKERS,
         )
 
-    # robots: the asset attached once per robot (a copy each: a spec can be attached by reference once)
+    # robots: the asset instanced once per robot (grown by doubling, then attached once)
     robot_spec = mujoco.MjSpec.from_file(agv.xml)
     starts_xy = cell_to_world(scenario.starts, (H, W), c)
-    names = []
-    for i, (x, y) in enumerate(starts_xy):
-        prefix = consts.ROBOT_PREFIX.format(i)
-        frame = world.add_frame(pos=[float(x), float(y), 0.0])
-        spec.attach(robot_spec.copy(), prefix=prefix, frame=frame)
-        for gname in consts.COLOURED_GEOMS:
-            spec.geom(prefix + gname).rgba = list(robot_color(i))
-        names.append(prefix.rstrip("/"))
+    _place_robots(spec, robot_spec, starts_xy)
+    names = [consts.ROBOT_PREFIX.format(i).rstrip("/") for i in range(scenario.num_agents)]
 
     model = spec.compile()
     data = mujoco.MjData(model)
