@@ -14,6 +14,12 @@ free component, so every start reaches its goal.
   blocks ``depth`` rows tall and K columns long (K drawn per case from ``lengths``), rows of blocks separated by
   one-cell aisles, columns of blocks by cross aisles 1 or 2 cells wide (drawn per case); the grid of blocks is
   centred, and the leftover is free floor.
+- **large warehouse** (SIZE >= ``LARGE_SIDE``, e.g. 100-200 with 256-1,024 robots): the same shelf rows and
+  aisles inside a wider staging border (``LARGE_BORDER`` cells: the highway around the storage area), and pick
+  stations on the west and east walls: every ``STATION_PITCH``-th row a station desk (an obstacle cell in the
+  outer column) with its pick cell in front of it.  A quarter of the robots (at most one per pick cell) are
+  sent to pick cells, the others to cells across the storage area; all 2N cells stay distinct.  Smaller
+  warehouses are drawn exactly as before (the held-out suite's cases do not change).
 """
 
 from __future__ import annotations
@@ -29,6 +35,9 @@ DEFAULT_LOOPS = 0.15  # maze: fraction of the remaining inner walls knocked out 
 SHELF_DEPTH = 2
 SHELF_LENGTHS = (3, 4, 5, 6)
 BORDER = 2
+LARGE_SIDE = 100  # warehouses this wide and wider get the staging highway and pick stations
+LARGE_BORDER = 4
+STATION_PITCH = 3  # rows between pick stations along a wall
 
 
 def maze_map(rng: np.random.Generator, size: int, loops: float = DEFAULT_LOOPS) -> np.ndarray:
@@ -101,11 +110,41 @@ def warehouse_map(
     return obst
 
 
+def pick_cells(size: int) -> np.ndarray:
+    """int[K, 2] pick cells of a large warehouse of side ``size``: in front of each station desk, west then east."""
+    rows = np.arange(LARGE_BORDER, size - LARGE_BORDER, STATION_PITCH)
+    west = np.stack([rows, np.full_like(rows, 1)], 1)
+    east = np.stack([rows, np.full_like(rows, size - 2)], 1)
+    return np.concatenate([west, east]).astype(np.int64)
+
+
+def large_warehouse_map(rng: np.random.Generator, size: int) -> np.ndarray:
+    """bool[size, size]: shelf rows and aisles inside a ``LARGE_BORDER`` highway, station desks on two walls."""
+    obst = warehouse_map(rng, size, border=LARGE_BORDER)
+    picks = pick_cells(size)
+    desk_col = np.where(picks[:, 1] == 1, 0, size - 1)  # the desk sits against the wall, behind its pick cell
+    obst[picks[:, 0], desk_col] = True
+    return obst
+
+
+def _send_to_stations(rng: np.random.Generator, size: int, starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """Goals with a quarter of the robots (at most one per free pick cell) re-sent to pick cells."""
+    picks = pick_cells(size)
+    used = {tuple(c) for c in np.concatenate([starts, goals]).tolist()}
+    free = np.array([c for c in picks.tolist() if tuple(c) not in used], dtype=np.int64).reshape(-1, 2)
+    k = min(len(starts) // 4, len(free))
+    goals = goals.copy()
+    if k:
+        robots = rng.choice(len(starts), size=k, replace=False)
+        goals[robots] = free[rng.choice(len(free), size=k, replace=False)]
+    return goals
+
+
 def family_map(family: str, rng: np.random.Generator, size: int) -> np.ndarray:
     if family == "maze":
         return maze_map(rng, size)
     if family == "warehouse":
-        return warehouse_map(rng, size)
+        return large_warehouse_map(rng, size) if size >= LARGE_SIDE else warehouse_map(rng, size)
     raise ValueError(f"unknown map family {family!r} (expected one of {FAMILIES})")
 
 
@@ -126,6 +165,8 @@ def family_scenario(
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     obstacles = family_map(family, rng, size)
     starts, goals = place_agents(rng, obstacles, num_agents)
+    if family == "warehouse" and size >= LARGE_SIDE:
+        goals = _send_to_stations(rng, size, starts, goals)
     return Scenario(obstacles, starts, goals, cell_size, name or f"{family}-{size}-{num_agents}")
 
 

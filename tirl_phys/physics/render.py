@@ -12,6 +12,15 @@ turns multisampling off, caps the shadow map, draws no shadows, reflections or s
 alone halve the rate), coarsens the floor plane's tessellation, and draws trails as GL lines
 through the bends of each path (a few thousand shaded capsules would cost 100s of ms a frame).
 scripts/bench_render.py measures it.
+
+Large layouts (fewer than ``DOTS_BELOW_PX`` pixels a cell, e.g. 80x80 and up at 640x480, where a robot is a
+pixel or two and MuJoCo's shaded robots vanish) are drawn as a top-down map instead (``style="dots"``, no
+OpenGL): obstacles and walls, goal ticks, every robot a dot in its colour with a fading trail of its last
+``DOT_TRAIL_S`` seconds, contacts as red rings and margin events as orange ones.
+
+The caption counts decision steps; for a plan run of an executor whose robots do not move in lockstep
+(``adg``) it shows the plan steps the robots have reached, slowest to fastest ("plan step 3-9/21"), read
+from their cells along their own plan paths.
 """
 
 from __future__ import annotations
@@ -37,6 +46,9 @@ from ..viz.palette import robot_colors  # noqa: E402
 DEFAULT_FPS = 30  # playback rate when the trace is recorded finer than this
 TRAIL_Z = 0.004  # metres above the floor: above the drawn grid lines, below the robots
 MAX_TRAIL_SEGMENTS = 4000  # geoms added per frame in all (keeps big scenes inside the geom buffer)
+DOTS_BELOW_PX = 8.0  # pixels a cell below which style "auto" draws the top-down dot map
+DOT_TRAIL_S = 8.0  # seconds of path behind each dot
+STYLES = ("auto", "3d", "dots")
 
 
 @dataclass(frozen=True)
@@ -276,6 +288,148 @@ def _add_markers(scene: mujoco.MjvScene, live: list[dict], cell: float) -> None:
             scene.ngeom += 1
 
 
+def plan_progress(trace, rows: np.ndarray) -> np.ndarray | None:
+    """int[F, N]: the plan step each robot has reached at trace rows ``rows`` (its own plan path, by cells).
+
+    None unless the trace is a plan run whose robots need not move together (``adg``): there the recorded
+    decision step is not where the robots are.  Robot i has reached step t when it stands on the cell its
+    path enters at t (waits in the plan do not count as progress); it advances along its own path only.
+    """
+    plan = getattr(trace, "plan", None)
+    info = getattr(trace, "info", None) or {}
+    if plan is None or getattr(trace, "mode", "") != "plan" or info.get("executor") != "adg":
+        return None
+    from ..frames import world_to_cell
+
+    pos = np.asarray(plan.positions, dtype=np.int64)  # [T+1, N, 2]
+    T1, N, _ = pos.shape
+    moved = np.concatenate([np.ones((1, N), dtype=bool), np.any(pos[1:] != pos[:-1], axis=-1)])  # [T+1, N]
+    count = moved.sum(0)  # cells on each robot's deduplicated path
+    M = int(count.max())
+    path = np.zeros((N, M, 2), dtype=np.int64)
+    when = np.zeros((N, M), dtype=np.int64)  # plan step at which the path enters each of its cells
+    t_idx, r_idx = np.nonzero(moved)  # row-major over t: each robot's cells in time order
+    order = np.lexsort((t_idx, r_idx))
+    t_idx, r_idx = t_idx[order], r_idx[order]
+    slot = np.arange(len(r_idx)) - np.repeat(np.cumsum(count) - count, count)
+    path[r_idx, slot] = pos[t_idx, r_idx]
+    when[r_idx, slot] = t_idx
+    path[np.arange(M)[None, :] >= count[:, None]] = -1  # no cell past the end
+    cells, _ = world_to_cell(np.asarray(trace.pose)[rows, :, :2], trace.scenario.shape, trace.scenario.cell_size)
+    ptr = np.zeros(N, dtype=np.int64)
+    out = np.zeros((len(rows), N), dtype=np.int64)
+    ar = np.arange(N)
+    for f in range(len(rows)):
+        for _ in range(4):  # a fast video can pass a few cells between frames
+            nxt = np.minimum(ptr + 1, count - 1)
+            ptr = np.where(np.all(cells[f] == path[ar, nxt], axis=-1), nxt, ptr)
+        out[f] = when[ar, ptr]
+    return out
+
+
+def caption_text(step: int, total: int, t: float, progress: np.ndarray | None) -> str:
+    """ "step s/T   t = x.xx s", or with plan progress per robot "plan step lo-hi/T   t = ..." ."""
+    if progress is None:
+        return f"step {min(step + 1, total)}/{total}   t = {t:6.2f} s"
+    lo, hi = int(progress.min()), int(progress.max())
+    span = f"{lo}" if lo == hi else f"{lo}-{hi}"
+    return f"plan step {span}/{total}   t = {t:6.2f} s"
+
+
+def use_dots(style: str, shape: tuple[int, int], width: int, height: int) -> bool:
+    """Whether ``style`` ("auto", "3d", "dots") renders the top-down dot map for a map of ``shape``."""
+    if style not in STYLES:
+        raise InputError(f"video style must be one of {', '.join(STYLES)}, got {style!r}")
+    if style != "auto":
+        return style == "dots"
+    H, W = shape
+    return min(width / (W + 2), height / (H + 2)) < DOTS_BELOW_PX
+
+
+class _MapView:
+    """World metres -> pixels of a top-down map of the scenario (one cell of wall all round), and its background."""
+
+    def __init__(self, scenario, width: int, height: int):
+        H, W = scenario.shape
+        c = scenario.cell_size
+        self.scale = min(width / ((W + 2) * c), height / ((H + 2) * c))  # px per metre
+        self.ox = (width - (W + 2) * c * self.scale) / 2 + c * self.scale  # pixel x of world x = 0
+        self.oy = (height - (H + 2) * c * self.scale) / 2 + c * self.scale  # pixel y of world y = H c
+        self.H, self.c = H, c
+        # background: each pixel's cell (nearest), -1 / H or W outside the map is the wall
+        px = (np.arange(width) + 0.5 - self.ox) / (self.scale * c)  # [W_px] column coordinate
+        py = (np.arange(height) + 0.5 - self.oy) / (self.scale * c)  # [H_px] row coordinate
+        col = np.floor(px).astype(np.int64)
+        row = np.floor(py).astype(np.int64)
+        inside_c = (col >= 0) & (col < W)
+        inside_r = (row >= 0) & (row < H)
+        blocked = np.ones((height, width), dtype=bool)
+        sub = scenario.obstacles[np.clip(row, 0, H - 1)][:, np.clip(col, 0, W - 1)]
+        blocked[np.ix_(inside_r, inside_c)] = sub[np.ix_(inside_r, inside_c)]
+        outside = ~(inside_r[:, None] & inside_c[None, :])
+        img = np.empty((height, width, 3), dtype=np.uint8)
+        img[:] = (222, 222, 216)
+        img[blocked] = (92, 95, 108)
+        img[outside & blocked] = (60, 62, 70)
+        self.background = img
+
+    def px(self, xy: np.ndarray) -> np.ndarray:
+        """float[..., 2] metres -> float[..., 2] pixels (x right, y down)."""
+        xy = np.asarray(xy, dtype=np.float64)
+        return np.stack([self.ox + xy[..., 0] * self.scale, self.oy + (self.H * self.c - xy[..., 1]) * self.scale], -1)
+
+
+def _render_dots(trace, rows, writer, width, height, times, steps, total, markers, trails, progress, font, colors):
+    """The top-down dot map: one frame per row of ``rows`` sent to ``writer``."""
+    from PIL import Image, ImageDraw
+    from tqdm import tqdm
+
+    sc = trace.scenario
+    view = _MapView(sc, width, height)
+    pose = np.asarray(trace.pose, dtype=np.float64)
+    pix = view.px(pose[..., :2])  # [K, N, 2]
+    goals = view.px(cell_to_world_xy(sc))
+    rgb = [tuple(int(255 * v) for v in col[:3]) for col in colors]
+    dot = max(2.5, 0.35 * sc.cell_size * view.scale)  # px radius: the footprint, at least a visible dot
+    edge = (20, 20, 20) if dot >= 4 else None  # an outline only where it leaves the colour visible
+    tick = max(1.0, dot * 0.6)
+    back = Image.fromarray(view.background)
+    draw0 = ImageDraw.Draw(back)
+    for i, (gx, gy) in enumerate(goals):  # goal ticks: small squares in the robot's colour (drawn once)
+        draw0.rectangle((gx - tick, gy - tick, gx + tick, gy + tick), outline=rgb[i])
+    record_dt = float(np.median(np.diff(times))) if len(times) > 1 else 1.0
+    lag = max(1, int(round(DOT_TRAIL_S / max(record_dt, 1e-6))))
+    stride = max(1, lag // 24)  # ~24 points a trail
+    plan_steps = plan_progress(trace, rows)
+    for f, k in enumerate(tqdm(rows, desc="render (dots)", unit="frame", disable=not progress, leave=False)):
+        img = back.copy()
+        draw = ImageDraw.Draw(img)
+        if trails:
+            idx = np.unique(np.append(np.arange(max(0, k - lag), k + 1, stride), k))
+            if len(idx) > 1:
+                for i in range(pix.shape[1]):
+                    draw.line([tuple(p) for p in pix[idx, i]], fill=rgb[i], width=1)
+        for i, (x, y) in enumerate(pix[k]):
+            draw.ellipse((x - dot, y - dot, x + dot, y + dot), fill=rgb[i], outline=edge)
+        live = _live_markers(markers, float(times[k]))
+        for m in live:
+            mx, my = view.px(np.asarray(m["position"][:2]))
+            r = max(6.0, 0.9 * sc.cell_size * view.scale)
+            colour = (230, 20, 20) if m["kind"] == "contact" else (255, 150, 0)
+            draw.ellipse((mx - r, my - r, mx + r, my + r), outline=colour, width=2)
+        caption = caption_text(int(steps[k]), total, float(times[k]), None if plan_steps is None else plan_steps[f])
+        if live:
+            caption += "   " + live[0]["label"] + (f" (+{len(live) - 1})" if len(live) > 1 else "")
+        writer.send(np.ascontiguousarray(_caption(np.asarray(img), caption, font)))
+
+
+def cell_to_world_xy(scenario) -> np.ndarray:
+    """Goal centres float[N, 2] (metres)."""
+    from ..frames import cell_to_world
+
+    return cell_to_world(scenario.goals, scenario.shape, scenario.cell_size)
+
+
 def render_video(
     model: mujoco.MjModel,
     trace,
@@ -289,6 +443,7 @@ def render_video(
     shadows: bool = False,
     progress: bool = True,
     markers: list[dict] | None = None,
+    style: str = "auto",
 ) -> VideoInfo:
     """Render ``trace`` (a PhysicsTrace recorded in ``model``) to an H.264 MP4 at ``path``, atomically.
 
@@ -300,10 +455,11 @@ def render_video(
     markers: contacts and margin violations ({time, duration, position [x, y, z], kind "contact" | "margin",
     label}) drawn where they happen (a red / orange ring and sphere) from MARKER_LEAD s before until
     MARKER_HOLD s after, with their label in the caption.
+    style: "3d" (MuJoCo, shaded robots), "dots" (top-down map, robots as dots with trails; no OpenGL) or
+    "auto" (dots when a cell gets fewer than ``DOTS_BELOW_PX`` pixels).
     """
     from tqdm import tqdm
 
-    gl.require()
     path = Path(path)
     qpos = np.asarray(trace.qpos, dtype=np.float64)  # [K, nq]
     pose = np.asarray(trace.pose, dtype=np.float64)  # [K, N, 3]
@@ -321,6 +477,22 @@ def render_video(
     # decision steps shown 1-based out of the run's total (step k is being executed at a sample)
     plan = getattr(trace, "plan", None)
     total = int(plan.horizon) if plan is not None else int(steps.max(initial=-1)) + 1
+    if use_dots(style, scenario.shape, width, height):
+        with atomic_path(path, suffix=path.suffix) as tmp:
+            writer = _frame_writer(tmp, width, height, fps)
+            t0 = time.perf_counter()
+            try:
+                _render_dots(trace, rows, writer, width, height, times, steps, total, markers, trails, progress,
+                             _font(height), colors)  # fmt: skip
+            except BaseException:
+                _abort(writer)
+                raise
+            writer.close()
+            elapsed = time.perf_counter() - t0
+        n = len(rows)
+        return VideoInfo(frames=n, fps=fps, seconds=n / fps, render_fps=n / max(elapsed, 1e-9), path=str(path))
+    gl.require()
+    plan_steps = plan_progress(trace, rows)
 
     vis = model.vis
     saved = (vis.quality.offsamples, vis.quality.shadowsize, vis.global_.offwidth, vis.global_.offheight)
@@ -349,7 +521,9 @@ def render_video(
             writer = _frame_writer(tmp, width, height, fps)
             t0 = time.perf_counter()
             try:
-                for k in tqdm(rows, desc=f"render {path.name}", unit="frame", disable=not progress, leave=False):
+                for f, k in enumerate(
+                    tqdm(rows, desc=f"render {path.name}", unit="frame", disable=not progress, leave=False)
+                ):
                     data.qpos[:] = qpos[k]
                     mujoco.mj_kinematics(model, data)
                     mujoco.mj_comPos(model, data)
@@ -360,7 +534,8 @@ def render_video(
                     live = _live_markers(markers, float(times[k]))
                     _add_markers(renderer.scene, live, scenario.cell_size)
                     frame = renderer.render()  # uint8[height, width, 3]
-                    caption = f"step {min(steps[k] + 1, total)}/{total}   t = {times[k]:6.2f} s"
+                    reached = None if plan_steps is None else plan_steps[f]
+                    caption = caption_text(int(steps[k]), total, float(times[k]), reached)
                     if live:
                         caption += "   " + live[0]["label"] + (f" (+{len(live) - 1})" if len(live) > 1 else "")
                     writer.send(np.ascontiguousarray(_caption(frame, caption, font)))
