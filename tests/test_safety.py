@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import mujoco
 import numpy as np
 import pytest
 
 from tirl_phys.errors import InputError
+from tirl_phys.physics.campaign import safety_totals
 from tirl_phys.physics.control import predict_pose
 from tirl_phys.physics.localisation import Odometry
 from tirl_phys.physics.obstacles import ObstacleDropper, ObstacleSpec, add_obstacles
+from tirl_phys.physics.run import safety_markers
 from tirl_phys.physics.safety import (
     SafetyFunctions,
     SafetySpec,
@@ -21,6 +24,7 @@ from tirl_phys.physics.safety import (
     limit_wheels,
     protective_length,
     ramp_limit,
+    safety_columns,
     summarise,
 )
 from tirl_phys.physics.scanner import Scanner, ScannerSpec
@@ -233,3 +237,39 @@ def test_sector_scan_casts_only_the_beams_towards_the_field_and_equals_the_full_
     assert np.array_equal(part[0, fwd], full[0, fwd]) and np.all(np.isinf(part[0, ~fwd]))
     assert np.array_equal(part[1, rev], full[1, rev]) and np.all(np.isinf(part[1, ~rev]))
     assert np.array_equal(part[2], full[2])
+
+
+def _events():
+    return [
+        {"time": 1.0, "robot": 0, "kind": "slowdown", "cause": "robot 1"},
+        {"time": 1.2, "robot": 0, "kind": "protective_stop", "cause": "robot 1"},
+        {"time": 2.0, "robot": 0, "kind": "protective_stop_end", "cause": "clear", "duration": 0.8},
+        {"time": 2.0, "robot": 0, "kind": "slowdown_end", "cause": "clear"},
+        {"time": 3.0, "robot": -1, "kind": "obstacle_dropped", "cause": "pallet", "cell": [0, 3], "planned_time": 3.0},
+        {"time": 3.5, "robot": 1, "kind": "protective_stop", "cause": "unplanned pallet [0, 3]"},
+        {"time": 4.0, "robot": 1, "kind": "navigation_fault", "cause": "missed the expected floor code"},
+    ]
+
+
+def test_safety_columns_and_campaign_totals_count_stops_by_cause():
+    info = {"mode": "on", "events": _events(), "summary": summarise(_events(), 5.0), "unplanned_min_clearance": 0.05}
+    cols = safety_columns(info)
+    assert cols["protective_stops"] == 2 and cols["slowdowns"] == 1 and cols["navigation_faults"] == 1
+    assert cols["stop_causes"] == {"navigation_fault": 1, "robot": 1, "unplanned obstacle": 1}
+    assert cols["stop_time_s"] == pytest.approx(0.8 + 1.5)  # the second stop is still on at the end (5 s)
+    assert safety_columns({"mode": "off"}) == {} and safety_columns(None) == {}
+    tot = safety_totals([cols, {**cols, "unplanned_min_clearance": 0.02}])
+    assert tot["protective_stops"] == 4 and tot["runs_with_stops"] == 2 and tot["unplanned_min_clearance"] == 0.02
+    assert tot["stop_causes"]["robot"] == 2
+
+
+def test_safety_events_become_video_markers():
+    sc = _scenario()
+    tr = SimpleNamespace(
+        info={"safety": {"events": _events()}}, time=np.linspace(0, 5, 51), pose=np.zeros((51, 3, 3)), scenario=sc
+    )
+    m = safety_markers(tr)
+    kinds = [x["label"].split()[0] for x in m]
+    assert kinds == ["PROTECTIVE_STOP", "OBSTACLE_DROPPED", "PROTECTIVE_STOP", "NAVIGATION_FAULT"]
+    assert m[0]["duration"] == pytest.approx(0.8) and m[0]["kind"] == "safety"
+    assert m[2]["duration"] == pytest.approx(5.0 - 3.5)  # never released: to the end of the run
