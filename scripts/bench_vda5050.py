@@ -2,10 +2,10 @@
 
 The vehicles run as their own process (``tirl-phys twin``, as a real fleet's would), the master (the
 :class:`~tirl_phys.vda5050.master.Dispatcher`) in this one, both on a Mosquitto child process on 127.0.0.1.
-Reported: the twin's achieved real-time factor, the machine's own floor (``loopback``: plain messages at the
-fleet's rate through the same broker with nothing else running), ``state`` / ``visualization`` latency (publish timestamp ->
-receipt by the master, ms: p50 / p99 / max), order updates sent / resent / missed (an update no state ever
-acknowledged), moves completed, and the messages on the wire.  Everything is bounded by ``--duration``.
+Reported: the twin's achieved real-time factor; ``state`` / ``visualization`` latency (publish timestamp ->
+receipt by the master, ms: p50 / p99 / max); the machine's own floor (``loopback``: plain messages at the
+fleet's rate through the same broker with nothing else running); order updates sent / resent / missed (an
+update no state ever acknowledged); moves completed; the messages on the wire.  Bounded by ``--duration``.
 
     python scripts/bench_vda5050.py                      # 64 vehicles, DHC 40x40 case 0, real time, 60 s
     python scripts/bench_vda5050.py --agents 4 --duration 5 --json
@@ -49,8 +49,10 @@ def loopback(address, rate: float, seconds: float) -> dict:
     pub.close()
     sub.close()
     lat = np.array(got) * 1e3
-    return {"count": len(lat), "p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99)),
-            "max_ms": float(lat.max())} if len(lat) else {"count": 0, "p50_ms": None, "p99_ms": None, "max_ms": None}  # fmt: skip
+    if not len(lat):
+        return {"count": 0, "p50_ms": None, "p99_ms": None, "max_ms": None}
+    p50, p99 = np.percentile(lat, [50, 99])
+    return {"count": len(lat), "p50_ms": float(p50), "p99_ms": float(p99), "max_ms": float(lat.max())}
 
 
 def main(argv=None) -> int:
@@ -98,7 +100,7 @@ def main(argv=None) -> int:
             wall = time.monotonic() - t0
         finally:
             if twin.poll() is None:
-                twin.send_signal(signal.SIGINT)  # the twin stops serving and writes its run folder
+                twin.send_signal(signal.SIGTERM)  # the twin stops serving and writes its run folder
             try:
                 out, _ = twin.communicate(timeout=120)
             except subprocess.TimeoutExpired:

@@ -3,10 +3,11 @@
 Every AGV of the MuJoCo scene (serial numbers = the scene's robot names, ``agv0``, ``agv1``, ...) subscribes to
 ``uagv/v2/{manufacturer}/{serial}/order`` and ``.../instantActions`` and publishes ``connection`` (with a last
 will), ``state``, ``visualization`` and ``factsheet`` (:mod:`tirl_phys.vda5050`).  It serves until interrupted
-(Ctrl-C), ``--time-limit S`` wall seconds, or with ``--exit-when-idle S`` until every vehicle finished its orders
-and nothing arrived for S seconds; then it writes the run folder of ``simulate`` (audit.json, plan.json, trace;
-video.mp4 with --video, recording.rrd with --rerun) plus traffic.jsonl and vda5050.json.  Exit 0 iff every robot
-ended on its scenario goal and the audit is CLEAN, 1 otherwise, 2 on bad input.
+(Ctrl-C or SIGTERM), ``--time-limit S`` wall seconds, or with ``--exit-when-idle S`` until every vehicle
+finished its orders and nothing arrived for S seconds; then it writes the run folder of ``simulate``
+(audit.json, plan.json, trace; video.mp4 with --video, recording.rrd with --rerun) plus traffic.jsonl and
+vda5050.json.  Exit 0 iff every robot ended on its scenario goal and the audit is CLEAN, 1 otherwise, 2 on
+bad input.
 """
 
 from __future__ import annotations
@@ -79,6 +80,9 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    import signal
+    import threading
+
     from ..scenario import Scenario
     from ..vda5050.broker import parse_broker
     from ..vda5050.service import run_twin
@@ -88,9 +92,17 @@ def run(args) -> int:
     sc = Scenario.load(args.scenario)
     twin = twin_config(args, args.exit_when_idle, args.time_limit)
     fleet, thresholds = fleet_of(args, sc.num_agents)
-    run_ = run_twin(sc, args.out, address, twin, fleet=fleet, thresholds=thresholds, video=args.video,
-                    rerun=args.rerun, size=size, speed=speed, progress=not args.no_progress,
-                    info={"scenario_file": str(args.scenario)})  # fmt: skip
+    stop = threading.Event()
+    # Ctrl-C or a service manager's SIGTERM: stop serving, then write the run folder (also where SIGINT came
+    # ignored, as for a background job of a non-interactive shell)
+    handlers = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        run_ = run_twin(sc, args.out, address, twin, fleet=fleet, thresholds=thresholds, video=args.video,
+                        rerun=args.rerun, size=size, speed=speed, progress=not args.no_progress,
+                        info={"scenario_file": str(args.scenario)}, stop=stop)  # fmt: skip
+    finally:
+        for sig, h in handlers.items():
+            signal.signal(sig, h)
     print(run_.audit.verdict())
     st = run_.trace.info["vda5050"]["stats"]
     print(f"vda5050: {st['orders']} orders, {st['order_updates']} updates, {st['orders_rejected']} rejected, "
