@@ -7,6 +7,8 @@ Only the id and the entry point string are registered here; ``gym.make`` imports
 
 from __future__ import annotations
 
+import gymnasium as gym  # imported with tirl_phys anyway: the package registers its envs on import
+
 ENV_ID = "tirl_phys/Grid-v0"
 ENTRY_POINT = "tirl_phys.grid.gym_env:GridEnv"
 LIFELONG_ENV_ID = "tirl_phys/Lifelong-v0"
@@ -15,8 +17,6 @@ LIFELONG_ENTRY_POINT = "tirl_phys.lifelong.gym_env:LifelongEnv"
 
 def register_envs() -> None:
     """Register ``tirl_phys/Grid-v0`` and ``tirl_phys/Lifelong-v0`` with Gymnasium (idempotent)."""
-    import gymnasium as gym
-
     if ENV_ID not in gym.registry:
         gym.register(id=ENV_ID, entry_point=ENTRY_POINT)
     if LIFELONG_ENV_ID not in gym.registry:
