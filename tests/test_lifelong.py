@@ -298,3 +298,16 @@ def test_cli_lifelong_physics(tmp_path, capsys):
     for key in ("tasks_per_hour", "grid_tasks_per_hour", "verdict"):
         assert key in rep
     assert (out / "audit.json").is_file()
+
+
+def test_bench_lifelong_smoke(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "b.json"
+    cmd = [sys.executable, str(ROOT / "scripts" / "bench_lifelong.py"), "--lorr-steps", "3", "--seeds", "0",
+           "--agents", "8", "--steps", "4", "--solvers", "pibt,lacam:4:2", "--json", str(out)]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    rows = json.loads(out.read_text())
+    assert [(r["row"], r["solver"]) for r in rows] == [("lorr", "pibt"), ("pogema", "pibt"), ("pogema", "lacam:4:2")]
+    assert all(r["bounces"] == 0 for r in rows)

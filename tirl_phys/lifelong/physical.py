@@ -17,14 +17,16 @@ from __future__ import annotations
 
 import math
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ..frames import cell_to_world
 from ..physics.executors import ExecutorConfig, make_executor
 from ..physics.motion import min_duration
-from ..physics.run import finish_run, marker_list
+from ..physics.run import RECORDING, VIDEO, finish_run, marker_list, video_speed
 from ..plan import Plan
 from ..rules import action_between
 from ..scenario import Scenario
@@ -94,6 +96,42 @@ def task_times(run: LifelongRun, plan: Plan, moves: list[np.ndarray]) -> list[tu
     return out
 
 
+def record_with_tasks(ex, trace, out: Path, reached: list, margins: list[dict]) -> None:
+    """recording.rrd (the run, as ``simulate --rerun`` writes it) and tasks.rrd (a point and label per finished
+    task on the same ``sim_time`` timeline) under one recording id: ``rerun recording.rrd tasks.rrd`` shows both."""
+    import rerun as rr  # lazy: rerun only with --rerun
+
+    from ..viz.rerun_log import record  # lazy: imports rerun
+
+    rid = str(uuid.uuid4())
+    agv = ex.agv
+    record(
+        trace,
+        out / RECORDING,
+        recording_id=rid,
+        footprint=(2 * agv.half_length, 2 * agv.half_width, agv.height),
+        margins=margins,
+    )
+    sc = trace.scenario
+    rec = rr.RecordingStream("tirl_phys", recording_id=rid, send_properties=False)
+    with atomic_path(out / "tasks.rrd", suffix=".rrd") as tmp:
+        rec.save(tmp)
+        for when, i, tid, cell in reached:
+            x, y = cell_to_world(np.array([cell]), sc.shape, sc.cell_size)[0]
+            rec.set_time("sim_time", duration=float(when))
+            rec.log(
+                "world/tasks/done",
+                rr.Points3D(
+                    [[float(x), float(y), 0.05]],
+                    radii=0.08 * sc.cell_size,
+                    colors=[40, 200, 80],
+                    labels=f"task {tid} by robot {i}",
+                ),
+            )
+        rec.flush()
+        rec.disconnect()
+
+
 def run_physical(
     run: LifelongRun,
     out: Path,
@@ -137,7 +175,6 @@ def run_physical(
     audit = res.audit.to_dict()
     if video:
         from ..physics.render import render_video  # lazy: rendering needs the GL libraries, only with --video
-        from ..physics.run import VIDEO, video_speed
 
         markers = marker_list(trace, audit.get("margin_events", []))
         for when, i, tid, cell in reached:
@@ -159,6 +196,8 @@ def run_physical(
             progress=progress,
             markers=markers,
         )
+    if rerun:
+        record_with_tasks(ex, trace, out, reached, audit.get("margin_events", []))
     contacts = audit["contacts"]
     return {
         "physics": True,
