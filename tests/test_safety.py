@@ -8,6 +8,7 @@ from types import SimpleNamespace
 import mujoco
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from tirl_phys.errors import InputError
 from tirl_phys.physics.campaign import safety_totals
@@ -273,3 +274,14 @@ def test_safety_events_become_video_markers():
     assert kinds == ["PROTECTIVE_STOP", "OBSTACLE_DROPPED", "PROTECTIVE_STOP", "NAVIGATION_FAULT"]
     assert m[0]["duration"] == pytest.approx(0.8) and m[0]["kind"] == "safety"
     assert m[2]["duration"] == pytest.approx(5.0 - 3.5)  # never released: to the end of the run
+
+
+def test_cli_refuses_safety_on_lockstep_and_a_bad_obstacles_file(capsys, tmp_path, scenario_file):
+    code, _, err = run_cli(capsys, "simulate", scenario_file, "--solver", "odrmstar", "--executor", "lockstep",
+                           "--safety", "on", "--out", tmp_path / "a", "--no-progress")  # fmt: skip
+    assert code == 2 and "--safety on needs --executor adg" in err
+    bad = tmp_path / "obs.json"
+    bad.write_text('{"drops": [{"kind": "forklift"}]}')
+    code, _, err = run_cli(capsys, "simulate", scenario_file, "--solver", "odrmstar", "--obstacles", bad,
+                           "--out", tmp_path / "b", "--no-progress")  # fmt: skip
+    assert code == 2 and "drops[0].kind" in err
