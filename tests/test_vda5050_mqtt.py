@@ -46,7 +46,7 @@ def wait_for(pred, timeout=20.0, every=0.02):
 class Twin:
     """A twin serving ``scenario`` in a thread, a master endpoint and a sniffer on the broker."""
 
-    def __init__(self, broker, scenario, tmp_path, rtf=4.0, **kw):
+    def __init__(self, broker, scenario, tmp_path, rtf=4.0, safety="off", **kw):
         self.sc, self.broker = scenario, broker
         self.sniffer = Sniffer(broker, client_id=f"sniff_{id(self)}").start()
         self.master = Endpoint(broker, f"master_{id(self)}").connect()
@@ -57,7 +57,7 @@ class Twin:
 
         def serve():
             try:
-                self.box["run"] = run_twin(scenario, tmp_path / "run", broker, cfg, progress=False,
+                self.box["run"] = run_twin(scenario, tmp_path / "run", broker, cfg, progress=False, safety=safety,
                                            on_ready=lambda _a: self.ready.set(), stop=self.stop)  # fmt: skip
             except BaseException as exc:
                 self.box["error"] = exc
@@ -263,16 +263,19 @@ def test_vehicle_restart_connection_states(broker, tmp_path):
         ep.close()
         return got["m"]["connectionState"]
 
+    def becomes(state):  # the retained message is replaced asynchronously (QoS 1): poll, bounded
+        return wait_for(lambda: retained() == state, timeout=15)
+
     s1 = VehicleSession(ex, broker, TrafficLog(None))
     s1.connect()
-    assert retained() == "ONLINE"
+    assert becomes("ONLINE")
     s1.close(graceful=False)  # a crash: the broker publishes the last will
-    assert wait_for(lambda: retained() == "CONNECTIONBROKEN" and "x", timeout=15)
-    s2 = VehicleSession(ex, broker, TrafficLog(None))
+    assert becomes("CONNECTIONBROKEN")
+    s2 = VehicleSession(ex, broker, TrafficLog(None))  # the vehicle restarts
     s2.connect()
-    assert retained() == "ONLINE"
+    assert becomes("ONLINE")
     s2.close(graceful=True)
-    assert retained() == "OFFLINE"
+    assert becomes("OFFLINE")
 
 
 @pytest.mark.slow
@@ -384,3 +387,21 @@ def test_dispatch_reports_a_refused_order(broker, tmp_path, capsys):
     finally:
         run = tw.close()
     assert np.abs(run.trace.pose[:, 0, :2] - xy((0, 0))).max() < 0.005
+
+
+def test_safety_layer_stops_a_robot_sent_into_another_and_reports_the_field(broker, tmp_path):
+    two = Scenario.from_dict({"name": "line", "cell_size": 0.5, "grid": ["........", "........"],
+                              "starts": [[0, 0], [0, 4]], "goals": [[0, 7], [0, 4]]})  # fmt: skip
+    tw = Twin(broker, two, tmp_path, rtf=2.0, safety="on")
+    try:
+        tw.send("order", tw.order([(0, c) for c in range(8)]))  # straight through agv1, standing on r0c4
+        wait_for(lambda: any(st["safetyState"]["fieldViolation"] for st in tw.states()), timeout=30)
+        time.sleep(0.5)
+        s = tw.last_state()
+        assert s["lastNodeId"] in ("r0c2", "r0c3") and s["nodeStates"]  # held short of agv1, order kept
+    finally:
+        run = tw.close()
+    assert (
+        run.audit.report["contacts"]["robot_robot"] == 0
+        and run.trace.info["safety"]["summary"]["protective_stop"]["count"] >= 1
+    )

@@ -92,6 +92,7 @@ def run(args) -> int:
                     twin_box["run"] = run_twin(sc, out / "twin", address, twin_config(args, exit_when_idle=None),
                                                fleet=fleet, thresholds=thresholds, progress=False,
                                                video=args.video, rerun=args.rerun, size=size, speed=speed,
+                                               safety=args.safety,
                                                on_ready=lambda _a: ready.set(), stop=stop)  # fmt: skip
                 except BaseException as exc:  # reported by the main thread
                     twin_box["error"] = exc

@@ -41,6 +41,9 @@ def add_twin_options(p) -> None:
         metavar="S",
         help="state period while driving, wall seconds (default 1; always on events, and >= every 30 s)",
     )
+    p.add_argument("--safety", choices=("on", "off"), default="off",
+                   help="on: the safety layer (scanner fields, protective stops, slowdowns; state.safetyState."
+                        "fieldViolation reports its protective field); default off")  # fmt: skip
     p.add_argument("--video", action="store_true", help="also render video.mp4 into the run folder")
     add_video_options(p)
     p.add_argument("--rerun", action="store_true", help="also write the rerun recording recording.rrd")
@@ -99,7 +102,7 @@ def run(args) -> int:
     try:
         run_ = run_twin(sc, args.out, address, twin, fleet=fleet, thresholds=thresholds, video=args.video,
                         rerun=args.rerun, size=size, speed=speed, progress=not args.no_progress,
-                        info={"scenario_file": str(args.scenario)}, stop=stop)  # fmt: skip
+                        info={"scenario_file": str(args.scenario)}, stop=stop, safety=args.safety)  # fmt: skip
     finally:
         for sig, h in handlers.items():
             signal.signal(sig, h)

@@ -83,10 +83,11 @@ class VehicleSession:
 def run_twin(scenario, out, address: BrokerAddress | None, twin: TwinConfig, *, config: ExecutorConfig | None = None,
              fleet=None, thresholds=None, video: bool = False, rerun: bool = False, size=(640, 480), speed=None,
              progress: bool = True, source: str = "vda5050", info: dict | None = None, on_ready=None,
-             stop=None):  # fmt: skip
+             stop=None, safety: str = "off"):  # fmt: skip
     """Serve ``scenario``'s robots as VDA 5050 vehicles on ``address`` (None: a local Mosquitto) and write ``out``.
 
-    ``on_ready(address)`` is called once the vehicles are ONLINE (tests and ``dispatch`` start from there)."""
+    ``on_ready(address)`` is called once the vehicles are ONLINE (tests and ``dispatch`` start from there);
+    ``safety``: ``on`` attaches the safety layer (:meth:`~.twin.TwinExecutor.attach_safety`)."""
     if video:
         from ..physics import gl
 
@@ -99,6 +100,7 @@ def run_twin(scenario, out, address: BrokerAddress | None, twin: TwinConfig, *, 
         address = broker.start()
     traffic = TrafficLog(out / TRAFFIC)
     ex = TwinExecutor(scenario, config, fleet=fleet, twin=twin)
+    ex.attach_safety(safety)
     session = VehicleSession(ex, address, traffic)
     try:
         ex.start()

@@ -119,11 +119,13 @@ def _scaled(lim: Limits, k: float) -> Limits:
 class _Motion:
     """One robot's current motion: along a line (move / brake) or a turn in place, sampled every physics step."""
 
-    __slots__ = ("kind", "origin", "u", "sign", "yaw", "pos", "vel", "acc", "t0", "through", "target", "revision")
+    __slots__ = ("kind", "origin", "u", "sign", "yaw", "pos", "vel", "acc", "clock", "through", "target", "revision")
 
-    def __init__(self, kind, origin, u, sign, yaw, pos, vel, acc, t0, through=(), target=None):
+    def __init__(self, kind, origin, u, sign, yaw, pos, vel, acc, through=(), target=None):
         self.kind, self.origin, self.u, self.sign, self.yaw = kind, origin, u, sign, yaw
-        self.pos, self.vel, self.acc, self.t0 = pos, vel, acc, t0
+        self.pos, self.vel, self.acc = pos, vel, acc
+        # physics steps of the profile played so far: the robot's own clock, slowed or held by its safety layer
+        self.clock = 0.0
         self.through = list(through)  # RouteNodes still to pass on this run (the last is the target)
         self.target = target  # s of the run's end (None: a brake)
         self.revision = -1  # the vehicle's order revision this run was last extended for
@@ -137,6 +139,11 @@ class _Motion:
 
     def done(self, j: int) -> bool:
         return j >= len(self.pos) - 1
+
+    @property
+    def index(self) -> int:
+        """The sample the robot's clock is at."""
+        return min(int(self.clock + 1e-9), len(self.pos) - 1)
 
 
 class TwinExecutor(Executor):
@@ -192,6 +199,17 @@ class TwinExecutor(Executor):
             self.stats["sent"] += 1
 
     # ------------------------------------------------------------------ serving
+    def attach_safety(self, mode: str) -> None:
+        """``on``: the safety layer of :mod:`tirl_phys.physics.safety` (scanner, protective / warning fields, stops
+        and slowdowns; each robot's profile clock runs at the rate it allows, as in the adg executor), and
+        ``safetyState.fieldViolation`` reports its protective field; ``off``: none."""
+        if mode not in ("on", "off"):
+            raise InputError(f"--safety must be on or off, got {mode!r}")
+        if mode == "on":
+            from ..physics.safety import SafetyLayer  # lazy: the scanner is built only when asked for
+
+            self.safety = SafetyLayer(self)
+
     def start(self) -> None:
         """Reset the physics and the robots' motion; the scene stands at the scenario's start cells."""
         self._reset(False, 0)
@@ -371,15 +389,14 @@ class TwinExecutor(Executor):
         self.brakes.append(event)
         if self._phase[i] != MOVE or m is None:
             return
-        j = (self._period - m.t0) * self.config.substeps
-        j = min(j, len(m.pos) - 1)
+        j = m.index
         s, v, acc = float(m.pos[j]), float(m.vel[j]), float(m.acc[j])
         pos, vel, ac = ruckig_from(s, v, acc, None, self._lin[i], self.config.sim_dt)
         event.update(speed=v, acceleration=acc, braking_distance=float(pos[-1] - s))
         if m.target is not None and pos[-1] >= m.target:
             event["braking_distance"] = float(m.target - s)
             return  # the run's own end comes first: it already stops there
-        self._motion[i] = _Motion("brake", m.origin, m.u, m.sign, m.yaw, pos, vel, ac, self._period, m.through)
+        self._motion[i] = _Motion("brake", m.origin, m.u, m.sign, m.yaw, pos, vel, ac, m.through)
         self._phase[i] = BRAKE
 
     def _start(self, i: int) -> bool:
@@ -414,15 +431,15 @@ class TwinExecutor(Executor):
             p = profile(abs(delta), lim, min_duration(abs(delta), lim), self.config.sim_dt)
             sg = math.copysign(1.0, delta)
             self._motion[i] = _Motion("turn", here.copy(), None, 1.0, float(self._yaw[i]), p.pos * sg, p.vel * sg,
-                                      p.acc * sg, self._period)  # fmt: skip
+                                      p.acc * sg)  # fmt: skip
             self._phase[i] = TURN
             return True
         total = float(np.hypot(*(end - here)))
         lim = self._lin[i]
         p = profile(round(total, 9), lim, min_duration(round(total, 9), lim), self.config.sim_dt)  # cached per length
         pos, vel, acc = p.pos, p.vel, p.acc
-        self._motion[i] = _Motion("move", here.copy(), u, sign, float(self._yaw[i]), pos, vel, acc, self._period,
-                                  run, total)  # fmt: skip
+        self._motion[i] = _Motion("move", here.copy(), u, sign, float(self._yaw[i]), pos, vel, acc, run,
+                                  total)  # fmt: skip
         self._phase[i] = MOVE
         return True
 
@@ -453,12 +470,12 @@ class TwinExecutor(Executor):
             new.append(n)
         if not new:
             return
-        j = min((self._period - m.t0) * self.config.substeps, len(m.pos) - 1)
+        j = m.index
         target = float((np.asarray(new[-1].xy) - m.origin) @ m.u)
         pos, vel, acc = ruckig_from(float(m.pos[j]), float(m.vel[j]), float(m.acc[j]), target, self._lin[i],
                                     self.config.sim_dt)  # fmt: skip
-        self._motion[i] = _Motion("move", m.origin, m.u, m.sign, m.yaw, pos, vel, acc, self._period,
-                                  m.through + new, target)  # fmt: skip
+        self._motion[i] = _Motion("move", m.origin, m.u, m.sign, m.yaw, pos, vel, acc, m.through + new,
+                                  target)  # fmt: skip
         self._motion[i].revision = lg.revision
 
     def _control_period(self) -> None:
@@ -471,7 +488,7 @@ class TwinExecutor(Executor):
             for _ in range(4):  # a few transitions per period (idle -> turn, turn end -> idle -> move)
                 ph = self._phase[i]
                 m = self._motion[i]
-                j = (self._period - m.t0) * sub if m is not None else 0
+                j = m.index if m is not None else 0
                 if ph == IDLE:
                     if lg.cancelling:
                         lg.finish_cancel()
@@ -492,7 +509,7 @@ class TwinExecutor(Executor):
                     if ph == MOVE and not m.done(j):
                         self._extend(i)
                     m = self._motion[i]
-                    j = (self._period - m.t0) * sub
+                    j = m.index
                     if not m.done(j):
                         break
                     xy = m.origin + m.u * m.pos[-1]
@@ -528,6 +545,11 @@ class TwinExecutor(Executor):
         for s in range(1, sub + 1):
             due = float(self.data.time) + cfg.sim_dt >= self._next_record - 1e-9
             self._physics_step(self._refs(s)[0] if due else ref_now)
+        # every robot's profile clock advances one period, at the rate its safety layer allows (1 without one)
+        rate = self.safety.rate if self.safety is not None and self.safety.enabled else None
+        for i, m in enumerate(self._motion):
+            if m is not None:
+                m.clock += sub * (1.0 if rate is None else float(rate[i]))
         self._period += 1
 
     def _stopped(self, i: int, xy) -> None:
@@ -540,10 +562,9 @@ class TwinExecutor(Executor):
 
     def _refs(self, offset: int) -> tuple[np.ndarray, np.ndarray]:
         ref, vel = self._hold.copy(), np.zeros((self._N, 2))
-        sub = self.config.substeps
         for i, m in enumerate(self._motion):
             if m is not None:
-                r, v = m.sample((self._period - m.t0) * sub + offset)
+                r, v = m.sample(m.index + offset)
                 ref[i], vel[i] = r, v
         return ref, vel
 
@@ -607,7 +628,7 @@ class TwinExecutor(Executor):
         m = self._motion[i]
         near_end = (
             self._phase[i] == MOVE and m is not None and lg.has_horizon() and m.target is not None
-            and m.target - float(m.pos[min((self._period - m.t0) * self.config.substeps, len(m.pos) - 1)])
+            and m.target - float(m.pos[m.index])
             < self.scenario.cell_size
         )  # fmt: skip
         msg = {
@@ -627,10 +648,9 @@ class TwinExecutor(Executor):
         return self.wire(i, "state", msg)
 
     def field_violation(self, i: int) -> bool:
-        """The safety layer's protective-field flag when the executor has one (``safety``), else False."""
-        safety = getattr(self, "safety", None)
-        fv = getattr(safety, "field_violation", None)
-        return bool(fv[i]) if fv is not None else False
+        """The safety layer's protective field (its scanner sees something inside it), False without a layer."""
+        safety = self.safety
+        return bool(safety.protective[i]) if safety is not None and safety.enabled else False
 
     def visualization(self, i: int, state_header: int) -> dict:
         msg = {**self.header(i, "visualization"), "agvPosition": self._position(i), "velocity": self._velocity(i),
