@@ -198,60 +198,69 @@ class Scanner:
 
     def _scan_batched(self, data: mujoco.MjData, pose: np.ndarray, reach: float, on: np.ndarray,
                       sector: np.ndarray | None, half_angle: float) -> None:  # fmt: skip
-        N = len(pose)
-        h = self.spec.height
-        G = self._geoms
+        N, h = len(pose), self.spec.height
         if self._pose_cache is None:
+            # the geoms that can cross the scan plane: all but those on the robots (which stay upright, body
+            # origin on the floor) that lie wholly above or below it, such as wheels and casters
+            G0 = self._geoms
+            z = data.geom_xpos[G0, 2]
+            keep = (self._owner < 0) | (np.abs(z - h) <= self._rbound + 0.02)
+            self._live = np.flatnonzero(keep)  # indices into self._geoms
+            G = G0[self._live]
             self._pose_cache = (data.geom_xpos[G].copy(), data.geom_xmat[G].reshape(-1, 3, 3).copy())
+        live = self._live
+        G = self._geoms[live]
         gpos, gmat = self._pose_cache  # [G, 3], [G, 3, 3] (columns: the geom's axes in the world)
-        mv = self._moving
+        mv = self._moving[live]
         gpos[mv] = data.geom_xpos[G[mv]]
         gmat[mv] = data.geom_xmat[G[mv]].reshape(-1, 3, 3)
+        rbound, size, owner, typ = self._rbound[live], self._size[live], self._owner[live], self._type[live]
         # geoms that cross the scan plane (bounding sphere) and lie within reach of the robot, not its own
-        near_plane = np.abs(gpos[:, 2] - h) <= self._rbound
+        near_plane = np.abs(gpos[:, 2] - h) <= rbound
         rx = pose[:, None, 0] - gpos[None, :, 0]  # [N, G]
         ry = pose[:, None, 1] - gpos[None, :, 1]
-        centre = np.hypot(rx, ry)
-        d = centre.copy()
+        d = np.hypot(rx, ry) - rbound[None]  # the bounding circle's distance
+        cand = (d < reach) & near_plane[None] & (owner[None] != np.arange(N)[:, None]) & on[:, None]
+        ri, gi = np.nonzero(cand)  # pairs, sorted by robot
         # boxes: the distance to their footprint in the plane (the bounding circle of a long shelf or the border
         # wall is far too loose); a box tilted out of the plane keeps its bounding circle
-        upright = self._type == _BOX
-        upright &= np.abs(gmat[:, 2, 2]) > 1.0 - 1e-6
-        if upright.any():
-            ax, ay = gmat[upright][:, :2, 0], gmat[upright][:, :2, 1]  # [U, 2] the box's x / y axes in the plane
-            lx = np.abs(rx[:, upright] * ax[:, 0] + ry[:, upright] * ax[:, 1]) - self._size[upright, 0]
-            ly = np.abs(rx[:, upright] * ay[:, 0] + ry[:, upright] * ay[:, 1]) - self._size[upright, 1]
-            d[:, upright] = np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0)) - self._rbound[upright]
-        cand = (d < reach + self._rbound[None]) & near_plane[None] & (self._owner[None] != np.arange(N)[:, None])
-        cand &= on[:, None]
+        box = (typ[gi] == _BOX) & (np.abs(gmat[gi, 2, 2]) > 1.0 - 1e-6)
+        if box.any():
+            k, g = ri[box], gi[box]
+            ex, ey = rx[k, g], ry[k, g]
+            lx = np.abs(ex * gmat[g, 0, 0] + ey * gmat[g, 1, 0]) - size[g, 0]
+            ly = np.abs(ex * gmat[g, 0, 1] + ey * gmat[g, 1, 1]) - size[g, 1]
+            ok = np.ones(len(ri), dtype=bool)
+            ok[box] = np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0)) < reach
+            ri, gi = ri[ok], gi[ok]
         self.ranges[:] = np.inf
         self.hit_geom[:] = -1
-        if sector is None:
-            sector = np.zeros(N)
-        full = sector == 0
-        if np.any(cand[full]):
-            self._cast(pose, gpos, gmat, cand & full[:, None], np.arange(self.spec.beams), reach)
-        part = ~full
-        if np.any(cand[part]) and half_angle < math.pi:
+        if len(ri) == 0:
+            return
+        sec = np.zeros(N) if sector is None or half_angle >= math.pi else np.asarray(sector, dtype=np.float64)
+        full = sec[ri] == 0
+        if full.any():
+            self._cast(pose, gpos, gmat, G, size, typ, ri[full], gi[full], np.arange(self.spec.beams), reach)
+        if not full.all():
             # beams within +-half_angle of the travel direction, and geoms whose bounding circle reaches that sector
-            fwd = np.flatnonzero(np.abs(self.angles) <= half_angle)
-            rev = np.flatnonzero(np.abs(np.angle(np.exp(1j * (self.angles - math.pi)))) <= half_angle)
-            bearing = np.arctan2(-ry, -rx) - pose[:, 2:3]  # [N, G] geom centre seen from the robot, robot frame
-            for sign, idx in ((1.0, fwd), (-1.0, rev)):
-                who = part & (sector == sign)
-                if not who.any() or len(idx) == 0:
-                    continue
-                off = np.abs(np.angle(np.exp(1j * (bearing - (0.0 if sign > 0 else math.pi)))))
-                spread = np.arcsin(np.clip(self._rbound[None] / np.maximum(centre, 1e-9), 0.0, 1.0))
-                spread = np.where(centre <= self._rbound[None], math.pi, spread)
-                in_sector = off <= half_angle + spread + 1e-9
-                self._cast(pose, gpos, gmat, cand & who[:, None] & in_sector, idx, reach)
-        elif np.any(cand[part]):
-            self._cast(pose, gpos, gmat, cand & part[:, None], np.arange(self.spec.beams), reach)
+            pr, pg = ri[~full], gi[~full]
+            sign = sec[pr]
+            bearing = np.arctan2(-ry[pr, pg], -rx[pr, pg]) - pose[pr, 2] - np.where(sign > 0, 0.0, math.pi)
+            off = np.abs((bearing + math.pi) % (2 * math.pi) - math.pi)
+            dist = np.hypot(rx[pr, pg], ry[pr, pg])
+            spread = np.where(
+                dist <= rbound[pg], math.pi, np.arcsin(np.clip(rbound[pg] / np.maximum(dist, 1e-9), 0, 1))
+            )
+            keep = off <= half_angle + spread + 1e-9
+            for sgn in (1.0, -1.0):
+                centre = 0.0 if sgn > 0 else math.pi
+                idx = np.flatnonzero(np.abs((self.angles - centre + math.pi) % (2 * math.pi) - math.pi) <= half_angle)
+                sel = keep & (sign == sgn)
+                if sel.any() and len(idx):
+                    self._cast(pose, gpos, gmat, G, size, typ, pr[sel], pg[sel], idx, reach)
 
-    def _cast(self, pose, gpos, gmat, cand: np.ndarray, beams: np.ndarray, reach: float) -> None:
-        """Cast beams int[K] of the robots with candidate geoms (cand bool[N, G]) and write their ranges."""
-        ri, gi = np.nonzero(cand)  # pairs, sorted by robot
+    def _cast(self, pose, gpos, gmat, G, size_all, typ_all, ri, gi, beams: np.ndarray, reach: float) -> None:
+        """Cast beams int[K] of the pairs (robot ri, geom gi: sorted by robot) and write the robots' ranges."""
         if len(ri) == 0:
             return
         h = self.spec.height
@@ -266,9 +275,9 @@ class Scanner:
         lo = np.einsum("pij,pi->pj", R, origin[ri] - gpos[gi])  # [P, 3] origin in the geom frame
         # directions in the geom frame, one component at a time: ld_j = R[0, j] vx + R[1, j] vy
         ld = [R[:, 0, j, None] * vx + R[:, 1, j, None] * vy for j in range(3)]  # 3 x [P, K]
-        size = self._size[gi]  # [P, 3]
+        size = size_all[gi]  # [P, 3]
         t = np.full((len(ri), K), np.inf)
-        typ = self._type[gi]
+        typ = typ_all[gi]
         with np.errstate(divide="ignore", invalid="ignore"):
             for kind, fn in ((_BOX, _slab), (_CYL, _cylinder), (_SPHERE, _sphere)):
                 sel = np.flatnonzero(typ == kind)
@@ -282,7 +291,7 @@ class Scanner:
         best = np.minimum.reduceat(t, starts, axis=0)  # [n, K]
         self.ranges[robots[:, None], beams[None, :]] = best
         arg = _argmin_segments(t, starts)  # [n, K] pair index of each beam's nearest hit
-        geom = self._geoms[gi[arg]]
+        geom = G[gi[arg]]
         self.hit_geom[robots[:, None], beams[None, :]] = np.where(np.isfinite(best), geom, -1)
 
     def points(self, ranges: np.ndarray | None = None) -> np.ndarray:
