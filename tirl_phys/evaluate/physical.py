@@ -1,6 +1,6 @@
 """Physics evaluation of a continuous solver (ORCA) on a benchmark suite: one MuJoCo run per case, each audited.
 
-Every case is run by :class:`tirl_phys.physics.orca_executor.OrcaExecutor` on the AGVs and audited
+Every case is run by :class:`tirl_phys.physics.executors.orca.OrcaExecutor` on the AGVs and audited
 by :func:`tirl_phys.physics.audit.audit` (MuJoCo contacts).  The report has the grid evaluation's
 fields (:mod:`.report`), so ``tirl-phys eval-compare`` puts ORCA beside the grid solvers:
 
@@ -80,7 +80,7 @@ def run_case(task: dict) -> tuple[dict, dict]:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     # lazy: mujoco (the physics) only in the process that runs a case, after OMP_NUM_THREADS is set
     from ..physics.audit import audit
-    from ..physics.orca_executor import SUCCESS, TIME_LIMIT, OrcaConfig, OrcaExecutor  # lazy: as above
+    from ..physics.executors.orca import SUCCESS, TIME_LIMIT, OrcaConfig, OrcaExecutor  # lazy: as above
 
     w0, c0 = time.perf_counter(), time.process_time()
     sc = Scenario.from_dict(task["scenario"], task["name"])
