@@ -217,24 +217,28 @@ class Scanner:
         rbound, size, owner, typ = self._rbound[live], self._size[live], self._owner[live], self._type[live]
         # geoms that cross the scan plane (bounding sphere) and lie within reach of the robot, not its own
         near_plane = np.abs(gpos[:, 2] - h) <= rbound
-        rx = pose[:, None, 0] - gpos[None, :, 0]  # [N, G]
-        ry = pose[:, None, 1] - gpos[None, :, 1]
+        self.ranges[:] = np.inf
+        self.hit_geom[:] = -1
+        act = np.flatnonzero(on)  # [A] the scanning robots (standing ones have no field)
+        if len(act) == 0:
+            return
+        rx = pose[act, None, 0] - gpos[None, :, 0]  # [A, G]
+        ry = pose[act, None, 1] - gpos[None, :, 1]
         d = np.hypot(rx, ry) - rbound[None]  # the bounding circle's distance
-        cand = (d < reach) & near_plane[None] & (owner[None] != np.arange(N)[:, None]) & on[:, None]
-        ri, gi = np.nonzero(cand)  # pairs, sorted by robot
+        cand = (d < reach) & near_plane[None] & (owner[None] != act[:, None])
+        ai, gi = np.nonzero(cand)  # pairs, sorted by robot
+        ri = act[ai]
         # boxes: the distance to their footprint in the plane (the bounding circle of a long shelf or the border
         # wall is far too loose); a box tilted out of the plane keeps its bounding circle
         box = (typ[gi] == _BOX) & (np.abs(gmat[gi, 2, 2]) > 1.0 - 1e-6)
         if box.any():
-            k, g = ri[box], gi[box]
+            k, g = ai[box], gi[box]
             ex, ey = rx[k, g], ry[k, g]
             lx = np.abs(ex * gmat[g, 0, 0] + ey * gmat[g, 1, 0]) - size[g, 0]
             ly = np.abs(ex * gmat[g, 0, 1] + ey * gmat[g, 1, 1]) - size[g, 1]
             ok = np.ones(len(ri), dtype=bool)
             ok[box] = np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0)) < reach
-            ri, gi = ri[ok], gi[ok]
-        self.ranges[:] = np.inf
-        self.hit_geom[:] = -1
+            ai, ri, gi = ai[ok], ri[ok], gi[ok]
         if len(ri) == 0:
             return
         sec = np.zeros(N) if sector is None or half_angle >= math.pi else np.asarray(sector, dtype=np.float64)
@@ -243,11 +247,11 @@ class Scanner:
             self._cast(pose, gpos, gmat, G, size, typ, ri[full], gi[full], np.arange(self.spec.beams), reach)
         if not full.all():
             # beams within +-half_angle of the travel direction, and geoms whose bounding circle reaches that sector
-            pr, pg = ri[~full], gi[~full]
+            pa, pr, pg = ai[~full], ri[~full], gi[~full]
             sign = sec[pr]
-            bearing = np.arctan2(-ry[pr, pg], -rx[pr, pg]) - pose[pr, 2] - np.where(sign > 0, 0.0, math.pi)
+            bearing = np.arctan2(-ry[pa, pg], -rx[pa, pg]) - pose[pr, 2] - np.where(sign > 0, 0.0, math.pi)
             off = np.abs((bearing + math.pi) % (2 * math.pi) - math.pi)
-            dist = np.hypot(rx[pr, pg], ry[pr, pg])
+            dist = np.hypot(rx[pa, pg], ry[pa, pg])
             spread = np.where(
                 dist <= rbound[pg], math.pi, np.arcsin(np.clip(rbound[pg] / np.maximum(dist, 1e-9), 0, 1))
             )
