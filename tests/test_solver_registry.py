@@ -105,3 +105,28 @@ def test_solve_dispatches_through_the_registry(monkeypatch):
     assert parse_planner("fake:3").epsilon == 3.0
     with pytest.raises(InputError, match="unknown solver 'nope'"):
         solve_detailed(sc, "nope")
+
+
+def test_a_planner_added_to_the_registry_appears_in_every_choice_list(monkeypatch):
+    """The choice lists are computed from PLANNERS, not typed: a new entry shows up in every planning command."""
+    import importlib
+
+    modules = [
+        importlib.import_module(f"tirl_phys.commands.{m}")
+        for m in ("plan", "simulate", "validate", "reproduce", "eval")
+    ]
+    entry = registry.Planner("fake", "a test planner", None, True, lambda s, r: None)
+    monkeypatch.setitem(PLANNERS, "fake", entry)
+    monkeypatch.setattr(registry, "SOLVERS", (*registry.SOLVERS, "fake"))
+    try:
+        for m in modules:
+            importlib.reload(m)
+        actions = _solver_actions()
+        for name in PLANNING:
+            shown = actions[name].choices if actions[name].choices is not None else actions[name].help
+            assert "fake" in shown, name
+    finally:
+        monkeypatch.undo()
+        for m in modules:
+            importlib.reload(m)
+    assert "fake" not in _solver_actions()["simulate"].choices
