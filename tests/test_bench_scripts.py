@@ -35,6 +35,11 @@ TINY: dict[str, tuple[list[str], object]] = {
             [(r["agents"], r["batch"]) for r in d] == [(4, 1), (4, 2)] and all(r["agent_steps_per_s"] > 0 for r in d)
         ),
     ),
+    # --json PATH: this bench writes its JSON to a file
+    "bench_lifelong.py": (
+        ["--seeds", "0", "--steps", "4", "--lorr-steps", "3", "--agents", "4", "--solvers", "pibt"],
+        lambda d: len(d) >= 2 and all("cpu_ms_per_step" in r for r in d),
+    ),
     "bench_physics.py": (["--robots", "3", "--steps", "1"], lambda d: d[0]["robots"] == 3 and d[0]["rtf"] > 0),
     # tirl_p (7 channels: the right-of-way channel) beside a 6-channel network: the bench once crashed on it
     "bench_policy.py": (
@@ -45,13 +50,22 @@ TINY: dict[str, tuple[list[str], object]] = {
         ),
     ),
     "bench_render.py": (["--frames", "2", "--width", "64", "--height", "48"], lambda d: len(d["rows"]) >= 1),
+    "bench_safety.py": (["--robots", "3", "--steps", "1"], lambda d: d["rows"][0]["robots"] == 3),
+    "bench_scale.py": (
+        ["--robots", "4", "--size", "24", "--steps", "2"],
+        lambda d: (
+            d["rows"][0]["robots"] == 4 and d["rows"][0]["rtf"] > 0 and d["rows"][0]["audit"] in ("CLEAN", "MARGIN")
+        ),
+    ),
     "bench_train.py": (["--skip-demos", "--networks", "tirl", "--updates", "1"], lambda d: len(d["rows"]) == 2),
+    "bench_vda5050.py": (["--agents", "4", "--duration", "3"], lambda d: d["vehicles"] == 4),
     "bench_validate.py": (
         ["--only", "real3_odrm", "--runs", "1"],
         lambda d: d["real3_odrm"]["summary"]["adg"]["runs"] == 1,
     ),
 }
-SLOW = {"bench_eval.py", "bench_train.py", "bench_validate.py", "bench_policy.py"}
+SLOW = {"bench_eval.py", "bench_train.py", "bench_validate.py", "bench_policy.py", "bench_vda5050.py"}
+JSON_TO_FILE = {"bench_lifelong.py"}
 
 
 def test_every_bench_script_has_a_smoke_run():
@@ -66,9 +80,15 @@ def test_bench_script_runs_with_tiny_arguments(script, tmp_path):
     if script == "bench_validate.py":
         args = [*args, "--reports", str(tmp_path / "reports")]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    target = tmp_path / "bench.json"
+    json_args = ["--json", str(target)] if script in JSON_TO_FILE else ["--json"]
     out = subprocess.run(
-        [sys.executable, str(SCRIPTS / script), *args, "--json"], capture_output=True, text=True, env=env, cwd=tmp_path
+        [sys.executable, str(SCRIPTS / script), *args, *json_args],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
     )
     assert out.returncode == 0, out.stderr[-3000:]
-    data = json.loads(out.stdout)
+    data = json.loads(target.read_text() if script in JSON_TO_FILE else out.stdout)
     assert check(data), out.stdout[-3000:]

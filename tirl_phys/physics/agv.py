@@ -19,7 +19,7 @@ from . import consts
 
 @lru_cache(maxsize=8)
 def _read(xml: str) -> dict:
-    import mujoco
+    import mujoco  # lazy: heavy; AgvParams is built by commands that check a footprint before any physics
 
     p = Path(xml)
     if not p.is_file():

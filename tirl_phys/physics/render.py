@@ -40,7 +40,10 @@ from .video_limits import check_video_size
 gl.configure()  # MUJOCO_GL must be set before mujoco is imported
 
 import mujoco  # noqa: E402
+from PIL import Image, ImageDraw, ImageFont  # noqa: E402
+from tqdm import tqdm  # noqa: E402
 
+from ..frames import cell_to_world, world_to_cell  # noqa: E402
 from ..viz.palette import robot_colors  # noqa: E402
 
 DEFAULT_FPS = 30  # playback rate when the trace is recorded finer than this
@@ -201,7 +204,6 @@ class _Trails:
 
 def _caption(frame: np.ndarray, text: str, font) -> np.ndarray:
     """Draw text in a dark box at the top-left of an RGB uint8[H, W, 3] frame."""
-    from PIL import Image, ImageDraw
 
     img = Image.fromarray(frame)
     draw = ImageDraw.Draw(img)
@@ -212,7 +214,6 @@ def _caption(frame: np.ndarray, text: str, font) -> np.ndarray:
 
 
 def _font(height: int):
-    from PIL import ImageFont
 
     try:
         return ImageFont.load_default(size=max(10, height // 26))
@@ -241,7 +242,7 @@ class _Abort(BaseException):
 
 def _frame_writer(path: Path, width: int, height: int, fps: float):
     """imageio-ffmpeg's frame generator (libx264; quality 7: small files, no visible blocking on flat colours)."""
-    import imageio_ffmpeg
+    import imageio_ffmpeg  # lazy: finds (or unpacks) the ffmpeg binary; only when a video is written
 
     gen = imageio_ffmpeg.write_frames(
         str(path), (width, height), fps=fps, codec="libx264", quality=7, macro_block_size=8, ffmpeg_log_level="error"
@@ -299,7 +300,6 @@ def plan_progress(trace, rows: np.ndarray) -> np.ndarray | None:
     info = getattr(trace, "info", None) or {}
     if plan is None or getattr(trace, "mode", "") != "plan" or info.get("executor") != "adg":
         return None
-    from ..frames import world_to_cell
 
     pos = np.asarray(plan.positions, dtype=np.int64)  # [T+1, N, 2]
     T1, N, _ = pos.shape
@@ -381,8 +381,6 @@ class _MapView:
 
 def _render_dots(trace, rows, writer, width, height, times, steps, total, markers, trails, progress, font, colors):
     """The top-down dot map: one frame per row of ``rows`` sent to ``writer``."""
-    from PIL import Image, ImageDraw
-    from tqdm import tqdm
 
     sc = trace.scenario
     view = _MapView(sc, width, height)
@@ -425,7 +423,6 @@ def _render_dots(trace, rows, writer, width, height, times, steps, total, marker
 
 def cell_to_world_xy(scenario) -> np.ndarray:
     """Goal centres float[N, 2] (metres)."""
-    from ..frames import cell_to_world
 
     return cell_to_world(scenario.goals, scenario.shape, scenario.cell_size)
 
@@ -458,7 +455,6 @@ def render_video(
     style: "3d" (MuJoCo, shaded robots), "dots" (top-down map, robots as dots with trails; no OpenGL) or
     "auto" (dots when a cell gets fewer than ``DOTS_BELOW_PX`` pixels).
     """
-    from tqdm import tqdm
 
     path = Path(path)
     qpos = np.asarray(trace.qpos, dtype=np.float64)  # [K, nq]
