@@ -80,8 +80,12 @@ def solve_lacam(
     refine: float = 0.0,
     seed: int = 0,
     swap: bool = True,
+    priorities=None,
 ) -> SolveResult:
     """LaCAM with PIBT as its configuration generator, complete (LaCAM*'s search bookkeeping).
+
+    ``priorities`` (optional, float[N]): the start node's PIBT priorities instead of the scaled start distances
+    (a lifelong caller passes its robots' running priorities, so that a replan keeps PIBT's aging).
 
     Agents in different free-space components never meet, so each component's agents are
     searched on their own (smallest first: an unsolvable pocket is proven so in microseconds
@@ -105,7 +109,8 @@ def solve_lacam(
             sub = scenario
             if len(groups) > 1:
                 sub = scenario.with_agents(scenario.starts[agents], scenario.goals[agents])
-            goal, status, reason, n_it, lat = _search(sub, now, deadline, refine, seed + g, swap)
+            prio0 = None if priorities is None else [float(priorities[a]) for a in agents.tolist()]
+            goal, status, reason, n_it, lat = _search(sub, now, deadline, refine, seed + g, swap, prio0)
             iters += n_it
             if goal is None:
                 ids = agents.tolist()
@@ -154,7 +159,7 @@ def _path(goal: _Node) -> list[tuple[int, ...]]:
     return path
 
 
-def _search(scenario: Scenario, now, deadline: float, refine: float, seed: int, use_swap: bool):
+def _search(scenario: Scenario, now, deadline: float, refine: float, seed: int, use_swap: bool, prio0=None):
     lat = GridInstance(scenario)
     N = lat.num_agents
     goals = lat.goals
@@ -169,7 +174,7 @@ def _search(scenario: Scenario, now, deadline: float, refine: float, seed: int, 
 
     def priorities(config, parent_prio):
         if parent_prio is None:
-            prio = lat.initial_priorities()
+            prio = lat.initial_priorities() if prio0 is None else list(prio0)
         else:
             prio = [p + 1.0 if c != g else p - int(p) for p, c, g in zip(parent_prio, config, goals)]
         order = sorted(range(N), key=prio.__getitem__, reverse=True)

@@ -92,12 +92,18 @@ class PibtCore:
             m[v] = out
         return out
 
-    def step(self, cur: list[int], held: list[bool]) -> list[int]:
-        """Next flat cells from ``cur``; held robots stay."""
-        n = len(cur)
+    def age(self, cur: list[int]) -> None:
+        """PIBT's priority update for one step: +1 while travelling, back to the tie-break on the goal."""
         prio, base, goal = self.prio, self.base, self.goal
         for i, c in enumerate(cur):
             prio[i] = base[i] if c == goal[i] else prio[i] + 1.0
+
+    def step(self, cur: list[int], held: list[bool], age: bool = True) -> list[int]:
+        """Next flat cells from ``cur``; held robots stay.  ``age``: apply this step's priority update."""
+        n = len(cur)
+        prio = self.prio
+        if age:
+            self.age(cur)
         order = sorted(range(n), key=prio.__getitem__, reverse=True)
         var = self.rng.integers(0, self.VARIANTS, size=n).tolist()
         cand = [(c,) if h else self._orders(i, c)[v] for i, (c, v, h) in enumerate(zip(cur, var, held))]
@@ -231,7 +237,9 @@ class LacamSolver:
         targets = self._targets(b, env)
         sc = Scenario(env.obstacles[b], env.positions[b], targets, name="rolling-horizon")
         c0 = time.process_time()
-        res = solve_lacam(sc, time_limit=self.time_limit, clock="cpu", seed=self.seed + self.replans)
+        res = solve_lacam(
+            sc, time_limit=self.time_limit, clock="cpu", seed=self.seed + self.replans, priorities=self.cores[b].prio
+        )  # the robots' running PIBT priorities (aging kept)
         self.plan_cpu += time.process_time() - c0
         self.replans += 1
         if res.plan is None:
@@ -248,6 +256,7 @@ class LacamSolver:
             ch = _changed(env, b, core.goal)
             core.set_goals(ch, env.goals[b, ch])
             cur = _flat(env.positions[b], W)
+            core.age(cur)
             buf = self.buffers[b]
             if not buf:
                 plan = self._plan(b, env)
@@ -258,7 +267,7 @@ class LacamSolver:
             if nxt is None or any(h and n != c for h, n, c in zip(held, nxt, cur)):
                 self.fallbacks += 1
                 buf.clear()  # the plan no longer holds: PIBT this step, replan at the next
-                nxt = core.step(cur, held)
+                nxt = core.step(cur, held, age=False)
             out[b] = _actions(cur, nxt, W)
         return out
 
