@@ -427,6 +427,14 @@ def cell_to_world_xy(scenario) -> np.ndarray:
     return cell_to_world(scenario.goals, scenario.shape, scenario.cell_size)
 
 
+def model_from_xml(xml: str, source: str) -> mujoco.MjModel:
+    """A saved run's scene (its model.xml text), compiled here so that the GL backend is chosen before mujoco loads."""
+    try:
+        return mujoco.MjModel.from_xml_string(xml)
+    except ValueError as exc:
+        raise InputError(f"{source}: MuJoCo cannot compile it ({str(exc).splitlines()[0]})") from None
+
+
 def render_video(
     model: mujoco.MjModel,
     trace,
