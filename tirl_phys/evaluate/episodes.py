@@ -79,43 +79,7 @@ def policy_episodes(
     progress = 0.0
 
     def emit(b: int) -> None:
-        if env.done[b]:
-            rec = CaseRecord(
-                run,
-                seed,
-                label,
-                N,
-                int(cases[b]),
-                scenarios[b].name,
-                True,
-                int(env.steps[b]),
-                L,
-                int(arrival[b].sum()),
-                int(bounces[b]),
-                R.SOLVED,
-            )
-        elif b in repeat:
-            at, period, total = repeat[b]
-            rec = CaseRecord(
-                run,
-                seed,
-                label,
-                N,
-                int(cases[b]),
-                scenarios[b].name,
-                False,
-                L,
-                L,
-                None,
-                total,
-                R.REPEAT,
-                repeat_at=at,
-                period=period,
-            )
-        else:
-            rec = CaseRecord(
-                run, seed, label, N, int(cases[b]), scenarios[b].name, False, L, L, None, int(bounces[b]), R.LIMIT
-            )
+        rec = _case_record(env, b, run, seed, label, int(cases[b]), scenarios[b].name, arrival, bounces, repeat)
         recorded[b] = True
         out.append(rec)
         if on_record is not None:
@@ -139,18 +103,7 @@ def policy_episodes(
         moved[act] = True
         arrival = np.where(off & moved[:, None], env.steps[:, None] + 1, arrival)
         if deterministic:
-            for b in act.tolist():
-                if not env.active[b]:
-                    continue
-                step_bounces[b].append(int(nb[b]))
-                t1 = int(env.steps[b])
-                t0 = stuck.visit(b, env.positions[b], env.prev_actions[b], t1)
-                if t0 is not None:  # the joint state at t1 equals the one at t0: a cycle of t1 - t0 steps
-                    cycle = step_bounces[b][t0:t1]  # bounces of steps t0+1 .. t1
-                    rest = L - t1
-                    total = int(bounces[b]) + (rest // len(cycle)) * sum(cycle) + sum(cycle[: rest % len(cycle)])
-                    repeat[b] = (t1, t1 - t0, total)
-                    env.stop(np.arange(env.batch_size) == b)  # freeze it: the env steps only active cases
+            _stop_repeats(env, act, nb, stuck, step_bounces, bounces, repeat)
         finished = ~env.active & ~recorded
         for b in np.flatnonzero(finished):
             emit(int(b))
@@ -159,6 +112,38 @@ def policy_episodes(
             on_progress(now - progress)
             progress = now
     return out
+
+
+def _case_record(env, b: int, run, seed, label, case: int, name: str, arrival, bounces, repeat) -> CaseRecord:
+    """How case ``b`` of the batch ended: solved (its steps and sum of costs), repeating, or at the step limit."""
+    N, L = env.num_agents, env.max_steps
+    if env.done[b]:
+        steps, soc = int(env.steps[b]), int(arrival[b].sum())
+        return CaseRecord(run, seed, label, N, case, name, True, steps, L, soc, int(bounces[b]), R.SOLVED)
+    if b in repeat:
+        at, period, total = repeat[b]
+        return CaseRecord(
+            run, seed, label, N, case, name, False, L, L, None, total, R.REPEAT, repeat_at=at, period=period
+        )
+    return CaseRecord(run, seed, label, N, case, name, False, L, L, None, int(bounces[b]), R.LIMIT)
+
+
+def _stop_repeats(env, act, nb, stuck: RepeatDetector, step_bounces, bounces, repeat: dict) -> None:
+    """A deterministic policy whose joint state repeats never succeeds: freeze the case, and count its bounces
+    up to the step limit as the cycle would repeat them (``repeat[b] = (repeat_at, period, bounces)``)."""
+    L = env.max_steps
+    for b in act.tolist():
+        if not env.active[b]:
+            continue
+        step_bounces[b].append(int(nb[b]))
+        t1 = int(env.steps[b])
+        t0 = stuck.visit(b, env.positions[b], env.prev_actions[b], t1)
+        if t0 is not None:  # the joint state at t1 equals the one at t0: a cycle of t1 - t0 steps
+            cycle = step_bounces[b][t0:t1]  # bounces of steps t0+1 .. t1
+            rest = L - t1
+            total = int(bounces[b]) + (rest // len(cycle)) * sum(cycle) + sum(cycle[: rest % len(cycle)])
+            repeat[b] = (t1, t1 - t0, total)
+            env.stop(np.arange(env.batch_size) == b)  # freeze it: the env steps only active cases
 
 
 def call_planner(scenario: Scenario, solver: str, epsilon: float | None, time_limit: float, **options):
