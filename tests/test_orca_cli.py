@@ -75,7 +75,21 @@ def test_eval_physics_report_and_resume(tmp_path, capsys):
         (["eval-physics", "--solver", "lacam", "--out", "{tmp}/o"], "unknown physics solver 'lacam'"),
         (["eval-physics", "--solver", "orca", "--deadlock-time", "-1", "--out", "{tmp}/o"], "--deadlock-time"),
         (["simulate", "{scen}", "--solver", "orca2", "--out", "{tmp}/o"], "invalid choice: 'orca2'"),
-        (["simulate", "{scen}", "--solver", "greedy", "--deadlock-time", "3", "--out", "{tmp}/o"], "orca only"),
+        (
+            [
+                "simulate",
+                "{scen}",
+                "--solver",
+                "greedy",
+                "--executor",
+                "lockstep",
+                "--deadlock-time",
+                "3",
+                "--out",
+                "{tmp}/o",
+            ],
+            "--deadlock-time applies to --executor adg, orca",
+        ),  # lockstep has no deadlock detector
         (["simulate", "{scen}", "--solver", "orca", "--video-size", "big", "--out", "{tmp}/o"], "--video-size"),
     ],
 )

@@ -40,7 +40,7 @@ def test_the_nominal_follow_is_clean_and_prints_every_threshold(nominal):
     assert result.grade == "CLEAN" and result.ok
     text = result.verdict()
     assert text.startswith("CLEAN: 2 robots")
-    for name in ("min_clearance 42.4 >= 10.0 mm ok", "max_tracking_error", "max_unsettled_fraction", "max_tilt",
+    for name in ("min_clearance 42.4 >= 30.0 mm ok", "max_tracking_error", "max_unsettled_fraction", "max_tilt",
                  "max_wheel_slip", "min_obstacle_clearance"):  # fmt: skip
         assert name in text
 

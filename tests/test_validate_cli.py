@@ -32,7 +32,9 @@ def test_validate_writes_the_report_plots_and_the_worst_run(tmp_path, capsys, sc
             "--runs", 3, "--no-video", "--no-progress", "--out", out]  # fmt: skip
     code, stdout, _ = run_cli(capsys, *argv)
     rep = json.loads((out / "report.json").read_text())
-    assert code == (0 if all(r["verdict"] == "CLEAN" and r["success"] for r in rep["runs"]) else 1)
+    primary = [r for r in rep["runs"] if r["executor"] == "adg"]  # the first executor named decides the exit status
+    assert rep["primary_executor"] == "adg" and rep["worst"]["executor"] == "adg"
+    assert code == (0 if all(r["verdict"] == "CLEAN" and r["success"] for r in primary) else 1)
     assert len(rep["runs"]) == 6 and len(rep["ideal_runs"]) == 2
     for r in rep["runs"]:
         assert all(k in r for k in RUN_FIELDS) and r["ideal_makespan_s"] > 0

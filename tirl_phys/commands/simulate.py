@@ -71,7 +71,8 @@ def add_arguments(p) -> None:
         type=float,
         default=None,
         metavar="S",
-        help="orca: end the run as a deadlock after S seconds without progress (default 30)",
+        help="adg, orca: end the run as a deadlock after S seconds in which no robot moved along its plan "
+        "(waiting robots only; a paused or safety-stopped robot is delayed, not deadlocked; default 30)",
     )
     add_shield_options(p)
     add_fleet_options(p)
@@ -110,14 +111,12 @@ def run(args) -> int:
         raise SystemExit(2)
     if not follows and given:
         raise InputError(f"--executor {executor} finds its own paths: drop --policy / --solver / --plan")
-    settings = None
-    if executor == "orca":
-        opts = {"max_steps": args.max_steps}
-        if args.deadlock_time is not None:
-            opts["deadlock_time"] = args.deadlock_time
-        settings = OrcaConfig(**opts)
-    elif args.deadlock_time is not None:
-        raise InputError("--deadlock-time applies to --executor orca only")
+    settings = OrcaConfig(max_steps=args.max_steps) if executor == "orca" else None
+    if args.deadlock_time is not None and not REGISTRY[executor].deadlock_field:
+        with_detector = ", ".join(e.name for e in REGISTRY.values() if e.deadlock_field)
+        raise InputError(
+            f"--deadlock-time applies to --executor {with_detector} (--executor {executor} ends at its step limit)"
+        )
     policy = policy_from_args(args)
     plan = None
     if policy is not None:
@@ -153,6 +152,7 @@ def run(args) -> int:
         fleet=fleet,
         thresholds=thresholds,
         settings=settings,
+        deadlock_time=args.deadlock_time,
         safety=safety_mode(args, executor),
         obstacles=obstacle_spec(args),
     )

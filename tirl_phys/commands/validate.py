@@ -68,6 +68,14 @@ def add_arguments(p) -> None:
     p.add_argument("--policy-seed", type=int, default=0, help="seed of the policy's own sampling (default 0)")
     p.add_argument("--max-steps", type=int, default=None, help="policy runs: decision-step limit")
     p.add_argument("--time-limit", type=float, default=10.0, help="planner seconds per case (default 10)")
+    p.add_argument(
+        "--deadlock-time",
+        type=float,
+        default=None,
+        metavar="S",
+        help="adg, orca: end a run as a deadlock after S seconds in which no robot moved along its plan (a paused "
+        "or safety-stopped robot is delayed, not deadlocked; default 30)",
+    )
     p.add_argument("--thresholds", metavar="FILE", default=None, help="audit thresholds JSON (default: built in)")
     p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
     add_ray_option(p, "the runs")
@@ -136,6 +144,7 @@ def build(args):
         time_limit=args.time_limit,
         policy_seed=args.policy_seed,
         max_steps=args.max_steps,
+        deadlock_time=args.deadlock_time,
         safety=args.safety,
         obstacles=obstacle_spec(args),
     )

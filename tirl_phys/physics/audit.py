@@ -35,6 +35,8 @@ of "clean": a collision-free, grid-identical run of a policy that times out is s
     unsettled_fraction, max_tilt, max_wheel_slip}; margin_events: [{time, duration, step, kind, value,
     limit, robots, position}] (where and when a threshold was broken); sequences: "identical" |
     "different" | "none" (per-robot visited cells against the reference)
+    localisation: {agrees: bool | null, first_disagreement: {step, robot, estimated [r, c], true [r, c]} | null}
+                  (the executed cells above are the TRUE ones; a wrong estimate of a cell is an issue)
     issues: [str]  (why the run is not clean, one line each; empty when clean)
 """
 
@@ -48,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import write_text_atomic
+from ..identity import stamp
 from ..plan import Plan
 from ..rules import MOVES
 from ..validate import conflicts, rule_replay
@@ -102,9 +105,10 @@ class Audit:
         )
         jm = r["joint_moves"]
         if jm["right_angle_follows"] or jm["rotation_cycles"]:
+            tight = jm["min_clearance_in_right_angle_steps"]
             figures += (
                 f"; {jm['right_angle_follows']} right-angle follows, {jm['rotation_cycles']} rotations "
-                f"(min clearance {jm['min_clearance_in_right_angle_steps'] * 1000:.1f} mm)"
+                f"(min clearance {'n/a' if tight is None else f'{tight * 1000:.1f} mm'})"
             )
         if self.clean:
             return f"CLEAN: {figures}"
@@ -263,6 +267,7 @@ def audit(trace: PhysicsTrace, reference_plan: Plan | None = None, thresholds: T
     clearance = _clearance(trace, issues, contacts["robot_robot"] > 0)
     tracking, settling = _tracking(trace)
     discrete, seq_state = _discrete(trace, reference_plan, issues)
+    localisation = _localisation(trace, issues)
     if trace.failure:
         issues.append(f"run stopped: {trace.failure}")
     measured, records = _margins(trace, thresholds, clearance["min"], tracking, settling, issues)
@@ -296,6 +301,7 @@ def audit(trace: PhysicsTrace, reference_plan: Plan | None = None, thresholds: T
         "measured": measured,
         "margin_events": events,
         "sequences": seq_state,
+        "localisation": localisation,
         "issues": list(issues),
     }
     return Audit(
@@ -414,6 +420,21 @@ def _discrete(trace: PhysicsTrace, reference_plan: Plan | None, issues: list[str
     return section, seq_state
 
 
+def _localisation(trace: PhysicsTrace, issues: list[str]) -> dict:
+    """Whether the cells the robots believed they stood on (their localisation's) were the true ones; the
+    verdict is judged on the true cells (``trace.plan``), a disagreement is an issue of its own."""
+    loc = trace.info.get("localisation")
+    if not loc:
+        return {"agrees": None, "first_disagreement": None}  # no cell record (ORCA, an older trace)
+    first = loc.get("first_disagreement")
+    if not loc["agrees"] and first:
+        issues.append(
+            f"localisation: at step {first['step']} robot {first['robot']} believed it stood on cell "
+            f"{tuple(first['estimated'])} while it truly stood on {tuple(first['true'])} (the estimate was wrong)"
+        )
+    return {"agrees": bool(loc["agrees"]), "first_disagreement": first}
+
+
 def _margins(trace: PhysicsTrace, thresholds: Thresholds, min_clear, tracking: dict, settling: dict,
              issues: list[str]) -> tuple[dict, list[dict]]:  # fmt: skip
     """Every threshold against the measured value (continuous monitor, every physics step): (measured, records)."""
@@ -435,10 +456,11 @@ def _margins(trace: PhysicsTrace, thresholds: Thresholds, min_clear, tracking: d
 
 
 def _joint_move_report(trace: PhysicsTrace) -> dict:
-    """Joint moves whose safety depends on the footprint, and the clearance they actually had."""
+    """Joint moves whose safety depends on the footprint, and the clearance they actually had: over every sample
+    at which any robot executes one of those steps (per robot: under adg robots run different steps at once)."""
     moves = joint_moves(trace.plan)
     tight_steps = sorted({m["step"] for m in moves if m["kind"] != "straight"})
-    in_tight = np.isin(trace.step, tight_steps)
+    in_tight = np.isin(trace.robot_step, tight_steps).any(axis=1)
     tight_clearance = float(trace.clearance[in_tight].min()) if in_tight.any() else None
     return {
         "straight_follows": sum(m["kind"] == "straight" for m in moves),
@@ -466,9 +488,9 @@ def write_run(out_dir: str | os.PathLike, trace: PhysicsTrace, result: Audit) ->
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
     trace.save(d)
-    trace.plan.save(d / "plan.json")
+    stamp(trace.plan, trace.scenario).save(d / "plan.json")  # the scenario's identity: a foreign plan is refused
     if result.reference is not None:
-        result.reference.save(d / "reference.json")
+        stamp(result.reference, trace.scenario).save(d / "reference.json")
     elif (d / "reference.json").exists():
         (d / "reference.json").unlink()  # a stale reference from an earlier run must not be audited against
     write_text_atomic(d / "audit.json", json.dumps(result.to_dict(), indent=1) + "\n")

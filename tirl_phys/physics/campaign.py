@@ -32,6 +32,7 @@ from ..plan import Plan
 from ..policy_loader import cached_policy as _open_cached
 from ..scenario import Scenario
 from .executors import REGISTRY, make_executor
+from .executors.base import check_plan
 from .fleet import PRESETS, FleetSpec, run_faults
 from .margins import VERDICTS, Thresholds, limits_text
 from .safety import attach as attach_safety
@@ -170,6 +171,10 @@ def assemble(
                           safety=safety or default_safety(ex))  # fmt: skip
             jobs.append(Job(seed=0, ideal=True, **common))
             jobs += [Job(seed=seed + k, obstacles=obstacles, **common) for k in range(runs)]
+    for case in cases:  # a plan made for another scenario, or one an executor refuses, fails now, before any file
+        for e in executors:
+            if case.plan is not None and REGISTRY[e].follows_plan:
+                check_plan(case.scenario, case.plan, REGISTRY[e].cls.refuses)
     for case in cases:  # a scenario the AGVs cannot run (e.g. cells too small) fails now, before any file
         make_job_executor(executors[0], case.scenario, fleet.sample(case.scenario.num_agents, seed), deadlock_time)
     config = {
@@ -222,6 +227,7 @@ def run_job(job: Job) -> dict:
         "broken_thresholds": broken,
         "faults": run_faults(trace.info),  # the fleet the run was sampled with (once) and its executor's events
         "steps": r["steps"],
+        "estimate_agrees": r["localisation"]["agrees"],  # success and cells are the true ones; False: it erred
         "failure": trace.failure,
         "merge_time_saved_s": adg.get("merge_time_saved_s"),
         **safety_columns(trace.info.get("safety")),
@@ -349,6 +355,7 @@ def summarise(records: list[dict]) -> dict:
                 "p95": _pct(infl, 95),
                 "runs": len(infl),
             },  # fmt: skip
+            "estimate_disagreed": sum(r.get("estimate_agrees") is False for r in rs),  # believed cells were wrong
             "stopped": sum(bool(r["failure"]) for r in rs),  # the executor stopped the run (deadlock, off a cell)
             "unfinished": sum(not r["success"] and not r["failure"] for r in rs),  # time or step limit
             "ideal_makespan_s": sorted({r["ideal_makespan_s"] for r in rs if r["ideal_makespan_s"]}),

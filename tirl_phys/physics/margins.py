@@ -4,8 +4,9 @@ Verdicts: ``COLLISION`` (a MuJoCo contact robot-robot or robot-obstacle, or over
 ``MARGIN`` (no contact, but a threshold below is broken, or a discrete check failed: cells different
 from the grid reference, a rules conflict, a run stopped early), ``CLEAN`` (none of these).
 
-- ``min_clearance`` 0.010 m: robot-robot footprint gap at every physics step (below 1 cm a bumper or a
-  1 cm tracking excursion touches);
+- ``min_clearance`` 0.030 m: robot-robot footprint gap at every physics step, no lower than the ADG
+  executor's own entry gate (``AdgSettings.safety_distance``, 30 mm: a follower enters a cell only when the
+  leader is that clear; a run that comes closer than its executor's gate is not CLEAN);
 - ``min_obstacle_clearance`` 0.010 m: the same to obstacle cells and the border wall;
 - ``max_tracking_error`` 0.050 m: distance to the reference, = the cell tolerance of the localisation;
 - ``max_unsettled_fraction`` 0.20: share of steps (lockstep, policies) or moves (adg plans) that ended
@@ -31,7 +32,7 @@ VERDICTS = ("CLEAN", "MARGIN", "COLLISION")
 
 @dataclass(frozen=True)
 class Thresholds:
-    min_clearance: float = 0.010
+    min_clearance: float = 0.030  # = AdgSettings.safety_distance (a test keeps it no lower)
     min_obstacle_clearance: float = 0.010
     max_tracking_error: float = 0.050
     max_unsettled_fraction: float = 0.20

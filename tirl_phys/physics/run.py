@@ -95,6 +95,7 @@ def run_physics(
     fleet=None,
     thresholds: Thresholds | None = None,
     settings=None,
+    deadlock_time: float | None = None,
     safety: str = "off",
     obstacles=None,
 ) -> PhysicsRun:
@@ -105,6 +106,7 @@ def run_physics(
     time up to a minute of simulated time, faster beyond).  ``info``: extra fields for trace.json.
     ``executor``: a name of :data:`~.executors.EXECUTORS` ("adg", the default, "lockstep" or "orca", which
     takes neither a policy nor a plan); ``settings``: that executor's own settings (AdgSettings, OrcaConfig);
+    ``deadlock_time``: s without motion along the plan that end a run (adg, orca; None: their default);
     ``fleet``: a sampled :class:`~tirl_phys.physics.fleet.Fleet` (None: ideal robots); ``thresholds``: the
     audit's margins.  ``safety``: the safety layer, "on" or "off" (:mod:`.safety`); ``obstacles``: an
     :class:`~.obstacles.ObstacleSpec` of unplanned obstacles (sampled with the fleet's seed).
@@ -114,7 +116,7 @@ def run_physics(
 
         gl.require()  # fail before minutes of simulation, not after
     t0, c0 = time.perf_counter(), time.process_time()
-    ex = make_executor(executor, scenario, config, fleet=fleet, settings=settings)
+    ex = make_executor(executor, scenario, config, fleet=fleet, settings=settings, deadlock_time=deadlock_time)
     drops = obstacles.sample(scenario, fleet.seed if fleet is not None else 0) if obstacles is not None else ()
     attach_safety(ex, safety, drops=drops, seed=fleet.seed if fleet is not None else 0)
     trace = ex.run(policy=policy, plan=plan, seed=seed, max_steps=max_steps, progress=progress)

@@ -31,6 +31,8 @@ CONTACT_KINDS = ("robot-robot", "robot-obstacle")
 _ARRAYS = ("time", "step", "pose", "ref_pose", "qpos", "clearance", "track_error", "step_start", "settle_time")
 #: arrays of the continuous monitor (absent in traces written before it: load fills them in)
 _MONITOR = ("clearance_pair", "obstacle_clearance", "obstacle_robot", "tilt", "slip")
+#: per-robot arrays (absent in traces written before them: load derives them from ``step`` / ``pose``)
+_PER_ROBOT = ("robot_step", "est_pose")
 TRACE_VERSION = 1
 
 
@@ -99,6 +101,11 @@ class PhysicsTrace:
     sample), ``clearance_pair`` int[K, 2] the two robots (-1 with one robot); ``obstacle_clearance``
     float[K] the same to obstacle / wall cells and ``obstacle_robot`` int[K] the robot; ``tilt`` float[K]
     the largest body tilt (rad) and ``slip`` float[K] the largest wheel slip (m/s) in the interval.
+
+    Per robot: ``robot_step`` int[K, N] the plan step each robot is executing at the sample (the adg executor
+    has no global step: robots run different steps at once; ``step`` is the lowest one); ``est_pose``
+    float[K, N, 3] the pose the robot's localisation believed (= ``pose`` without an estimator).  The plan is
+    the cells the robots TRULY stood on; ``info["localisation"]`` says whether the believed cells agreed.
     """
 
     scenario: Scenario
@@ -127,6 +134,8 @@ class PhysicsTrace:
     obstacle_robot: np.ndarray | None = None
     tilt: np.ndarray | None = None
     slip: np.ndarray | None = None
+    robot_step: np.ndarray | None = None
+    est_pose: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         K = len(self.time)
@@ -136,6 +145,8 @@ class PhysicsTrace:
             "obstacle_robot": np.full(K, -1, dtype=np.int64),
             "tilt": np.zeros(K),
             "slip": np.zeros(K),
+            "robot_step": np.repeat(np.asarray(self.step, dtype=np.int64).reshape(-1, 1), len(self.robot_names), 1),
+            "est_pose": self.pose,
         }
         for k, v in fill.items():
             if getattr(self, k) is None:
@@ -155,7 +166,7 @@ class PhysicsTrace:
         """Write trace.npz, trace.json and model.xml into ``directory`` (created if needed), atomically."""
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
-        arrays = {name: np.asarray(getattr(self, name)) for name in (*_ARRAYS, *_MONITOR)}
+        arrays = {name: np.asarray(getattr(self, name)) for name in (*_ARRAYS, *_MONITOR, *_PER_ROBOT)}
         arrays["plan_positions"] = self.plan.positions
         arrays["plan_actions"] = self.plan.actions
         buf = io.BytesIO()
@@ -218,5 +229,5 @@ class PhysicsTrace:
             mode=str(meta.get("mode", "policy")),
             info=dict(meta.get("info", {})),
             **{k: arrays[k] for k in _ARRAYS},
-            **{k: arrays[k] for k in _MONITOR if k in arrays},
+            **{k: arrays[k] for k in (*_MONITOR, *_PER_ROBOT) if k in arrays},
         )

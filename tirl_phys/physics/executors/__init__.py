@@ -6,7 +6,8 @@ Layout (a new executor is one module here, one entry in ``registry.REGISTRY`` an
                    tracking control and the actuation delay line, physics step with contact scan and safety
                    monitor, trace record); :class:`GridExecutor`, the policy decision loop and the plan check
                    the grid executors share; :class:`ExecutorConfig`; :func:`grid_reference` (the one grid
-                   rollout a policy run is compared with).
+                   rollout a policy run is compared with); :func:`check_plan` (a plan judged against the
+                   scenario before any robot moves: its recorded identity, then every step).
 - ``lockstep.py``  :class:`LockstepExecutor` (``lockstep``): every step's turns and moves in fleet-wide phases.
 - ``adg.py``       :class:`AdgExecutor` (``adg``, the default): the plan's Action Dependency Graph, per-robot
                    state machines, dependency-gated moves, merged straight runs; :class:`ActionDependencyGraph`.
@@ -21,7 +22,7 @@ The old import paths ``tirl_phys.physics.executor``, ``.adg`` and ``.orca_execut
 """
 
 from .adg import ActionDependencyGraph, AdgExecutor, AdgSettings, Move
-from .base import Executor, ExecutorConfig, GridExecutor, grid_reference
+from .base import Executor, ExecutorConfig, GridExecutor, check_plan, grid_reference
 from .lockstep import LockstepExecutor
 from .orca import OrcaConfig, OrcaExecutor
 from .registry import (
@@ -50,6 +51,7 @@ __all__ = [
     "OrcaConfig",
     "OrcaExecutor",
     "REGISTRY",
+    "check_plan",
     "executor_info",
     "grid_reference",
     "help_text",

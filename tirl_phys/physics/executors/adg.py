@@ -161,10 +161,14 @@ class AdgExecutor(GridExecutor):
     """Executes plans through their Action Dependency Graph and policies with dependency-gated steps."""
 
     kind = "adg"
+    #: a conflicting plan only waits (a deadlock, never a collision); a plan through an obstacle cell (made for
+    #: another map) is refused before any robot moves
+    refuses = ("obstacle",)
 
     def __init__(self, scenario, config=None, agv=None, fleet=None, settings: AdgSettings | None = None):
         super().__init__(scenario, config, agv, fleet)
         self.settings = settings or AdgSettings()
+        self._graph_run: GraphRun | None = None  # the graph being executed (its robots' steps for the trace)
 
     # ------------------------------------------------------------------ plan mode
     def run_plan(self, plan: Plan, progress: bool = False):
@@ -173,20 +177,10 @@ class AdgExecutor(GridExecutor):
         self._reset(progress, graph.num_moves, unit="move")
         self._merge_saved = 0.0
         self._merged = 0
-        reached = self._run_graph(graph, plan.positions[0], self.settings.merge, plan_mode=True)
-        # the executed cell sequence, on the plan's own step axis: cells reached by each move, measured
+        run = self._run_graph(graph, plan.positions[0], self.settings.merge, plan_mode=True)
         N, T = self._N, plan.horizon
-        positions = np.repeat(plan.positions[:1], T + 1, axis=0).copy()
-        for i in range(N):
-            cell = plan.positions[0, i]
-            last_t = 0
-            for mv, got in zip(graph.moves[i], reached[i]):
-                positions[last_t : mv.step + 1, i] = cell
-                if got is None:
-                    break
-                cell = np.array(got)
-                last_t = mv.step + 1
-            positions[last_t:, i] = cell
+        positions = _on_plan_axis(plan, graph, run.reached_true)  # what the robots truly did: the verdict's
+        believed = _on_plan_axis(plan, graph, run.reached)  # what their localisation said (the gates' view)
         acts = (
             plan.actions
             if np.array_equal(positions, plan.positions)
@@ -208,7 +202,7 @@ class AdgExecutor(GridExecutor):
                 ],
             },
         }
-        return self._finish(executed, "plan", info)
+        return self._finish(executed, "plan", info, believed)
 
     # ------------------------------------------------------------------ policy mode: one gated step
     def _execute_step(self, cells: np.ndarray, target: np.ndarray) -> None:
@@ -224,9 +218,20 @@ class AdgExecutor(GridExecutor):
         self._step_done()
 
     # ------------------------------------------------------------------ the engine
-    def _run_graph(self, graph: ActionDependencyGraph, cells: np.ndarray, merge: bool, plan_mode: bool) -> list[list]:
-        """Run every robot through its moves; returns per robot the cell each move reached (None: not done)."""
-        return GraphRun(self, graph, cells, merge, plan_mode).run()
+    def _run_graph(self, graph: ActionDependencyGraph, cells: np.ndarray, merge: bool, plan_mode: bool) -> GraphRun:
+        """Run every robot through its moves -> the finished :class:`GraphRun` (``reached``, ``reached_true``)."""
+        self._graph_run = GraphRun(self, graph, cells, merge, plan_mode)
+        try:
+            self._graph_run.run()
+            return self._graph_run
+        finally:
+            self._graph_run = None
+
+    def _robot_steps(self) -> np.ndarray:
+        run = getattr(self, "_graph_run", None)
+        if run is None or not run.plan_mode:
+            return super()._robot_steps()  # policy mode: the decision step is every robot's step
+        return run.robot_steps()
 
     def _reset(self, progress: bool, total: int, unit: str = "step", estimate: bool = False) -> None:
         super()._reset(progress, total, unit, estimate)
@@ -235,7 +240,7 @@ class AdgExecutor(GridExecutor):
         self._merge_saved = 0.0
         self._merged = 0
 
-    def _finish(self, plan, mode, info):
+    def _finish(self, plan, mode, info, estimated=None):
         info = dict(info)
         adg = dict(info.get("adg", {}))
         adg.setdefault("merged_moves", self._merged)
@@ -243,7 +248,7 @@ class AdgExecutor(GridExecutor):
         adg["unsettled_moves"] = [list(m) for m in self._unsettled_moves]
         adg["safety_distance"] = self.settings.safety_distance
         info["adg"] = adg
-        trace = super()._finish(plan, mode, info)
+        trace = super()._finish(plan, mode, info, estimated)
         if mode == "plan":
             # per-move settle records: the unsettled ones are the moves that timed out
             unsettled = [k for k, s in enumerate(self._settle) if s >= self.config.step_timeout - 1e-9]
@@ -272,7 +277,9 @@ class GraphRun:
         scale = fl.limit_scale if fl is not None else np.ones(N)
         self.lin_i = [_scaled(lin, float(k)) for k in scale]
         self.ang_i = [_scaled(ang, float(k)) for k in scale]
+        # per robot, the cell each move reached (None: not done): as believed (the estimate) and as it truly was
         self.reached: list[list] = [[None] * len(m) for m in self.moves]
+        self.reached_true: list[list] = [[None] * len(m) for m in self.moves]
         self.nxt = np.zeros(N, dtype=np.int64)  # next move to start (during a move: its first move)
         self.run_end = np.full(N, -1, dtype=np.int64)  # last move covered by the current profile
         self.phase = np.full(N, IDLE)
@@ -310,7 +317,10 @@ class GraphRun:
                     progressed = progressed or p
                     if not go:
                         break
-            if progressed or (self.layer is not None and self.layer.holding()):  # held by a safety function: delayed
+            # progress is motion along the plan: a robot turning, moving or settling, or delayed (a start skew, a
+            # pause, held by a safety function), is on its way; only robots that all wait at gates are deadlocked
+            moving = bool(np.isin(phase, (DELAY, TURN, MOVE, SETTLE)).any())
+            if progressed or moving or (self.layer is not None and self.layer.holding()):
                 self.last_progress = now
             if self.plan_mode:
                 self._plan_step()
@@ -322,6 +332,25 @@ class GraphRun:
             self._period()
         ex._yaw = self.yaw
         return self.reached
+
+    def robot_steps(self) -> np.ndarray:
+        """int[N]: the plan step of the move each robot is executing (in a merged run, of the cell it crosses), or
+        about to start; past its last move, one more than its last step."""
+        out = np.zeros(self.N, dtype=np.int64)
+        for i in range(self.N):
+            ms, k = self.moves[i], int(self.nxt[i])
+            if k >= len(ms):
+                out[i] = ms[-1].step + 1 if ms else 0
+                continue
+            end = int(self.run_end[i])
+            if self.phase[i] == MOVE and end > k:  # a merged straight run: the cell it is crossing
+                ref, _, t0 = self.prof[i]
+                j = min(int(self.clock[i] - t0 + 1e-9), len(ref) - 1)
+                k += min(int(math.hypot(*(ref[j, :2] - ref[0, :2])) / self.c), end - k)
+            elif self.phase[i] == SETTLE:
+                k = end
+            out[i] = ms[k].step
+        return out
 
     def _period(self) -> None:
         """One control period: command this period's references, then its physics steps."""
@@ -550,8 +579,10 @@ class GraphRun:
                 f"robot {i} is {off[0]:.3f} m from the centre of cell {got} after its move "
                 f"{end} (tolerance {cfg.cell_tolerance:g} m)"
             )
+        truth = tuple(int(v) for v in world_to_cell(ex._pose()[i : i + 1, :2], sc.shape, self.c)[0][0])
         for k in range(int(self.nxt[i]), end + 1):
             self.reached[i][k] = self.moves[i][k].dst if k < end else got
+            self.reached_true[i][k] = self.moves[i][k].dst if k < end else truth
         self.nxt[i] = end + 1
         self.phase[i] = IDLE
         if self.plan_mode and ex._bar is not None:
@@ -561,6 +592,23 @@ class GraphRun:
 
     def _on_done(self, i: int, now: float, est: np.ndarray) -> tuple[bool, bool]:
         return False, False
+
+
+def _on_plan_axis(plan: Plan, graph: ActionDependencyGraph, reached: list[list]) -> np.ndarray:
+    """The cells int[T+1, N, 2] reached by each robot's moves (None: not done), on the plan's own step axis."""
+    N, T = plan.num_agents, plan.horizon
+    positions = np.repeat(plan.positions[:1], T + 1, axis=0).copy()
+    for i in range(N):
+        cell = plan.positions[0, i]
+        last_t = 0
+        for mv, got in zip(graph.moves[i], reached[i]):
+            positions[last_t : mv.step + 1, i] = cell
+            if got is None:
+                break
+            cell = np.array(got)
+            last_t = mv.step + 1
+        positions[last_t:, i] = cell
+    return positions
 
 
 def _dedup(cells: np.ndarray) -> list[tuple[int, int]]:

@@ -31,12 +31,14 @@ import numpy as np
 from ...distance import UNREACHABLE, distance_tables
 from ...errors import InputError
 from ...frames import cell_to_world, world_to_cell
+from ...identity import check_identity
+from ...judge import executable_violations
+from ...judge import validate as judge_plan
 from ...observation import BatchObserver
 from ...plan import Plan
 from ...rollout import decision_step, new_decision_state, rollout
 from ...rules import default_max_steps
 from ...scenario import Scenario
-from ...validate import executable_violations
 from ..agv import AgvParams
 from ..control import Gains, body_command, wheel_speeds, yaw_from_quat
 from ..fleet import Fleet, apply_fleet
@@ -210,7 +212,8 @@ class Executor:
         self._physics_wall = 0.0  # s spent inside mj_step (the rest is control, sensing, logging)
         self._wall0 = time.perf_counter()
         self._next_record = 0.0
-        self._rec = {k: [] for k in ("time", "step", "pose", "ref_pose", "qpos", "track_error", *MONITOR_ARRAYS)}
+        keys = ("time", "step", "robot_step", "pose", "est_pose", "ref_pose", "qpos", "track_error", *MONITOR_ARRAYS)
+        self._rec = {k: [] for k in keys}
         self._step_start: list[float] = []
         self._settle: list[float] = []
         self._events: list[ContactEvent] = []
@@ -337,6 +340,8 @@ class Executor:
         r["ref_pose"].append(self._ref_now.copy())
         r["qpos"].append(d.qpos.copy())
         r["track_error"].append(np.linalg.norm(pose[:, :2] - self._ref_now[:, :2], axis=1))
+        r["robot_step"].append(self._robot_steps())
+        r["est_pose"].append(np.array(self._sensed(), copy=True))
         self.monitor.physics_step(pose, exact=True)
         m = self.monitor.take()  # extremes over every physics step since the previous sample
         r["clearance"].append(m["clearance"])
@@ -408,7 +413,18 @@ class Executor:
             last = ev.pop("last")
             self._events.append(ContactEvent(**ev, duration=last - ev["time"] + self.config.sim_dt))
 
-    def _finish(self, plan: Plan, mode: str, info: dict) -> PhysicsTrace:
+    def _robot_steps(self) -> np.ndarray:
+        """int[N]: the plan step each robot is executing (the executor's one step: a global clock)."""
+        return np.full(self._N, self._step, dtype=np.int64)
+
+    def _true_cells(self) -> np.ndarray:
+        """Cells int[N, 2] under the robots' TRUE poses (MuJoCo's): what the verdict is judged on."""
+        sc = self.scenario
+        return world_to_cell(self._pose()[:, :2], sc.shape, sc.cell_size)[0]
+
+    def _finish(self, plan: Plan, mode: str, info: dict, estimated: np.ndarray | None = None) -> PhysicsTrace:
+        """The trace; ``plan``: the cells the robots truly stood on; ``estimated``: int[T+1, N, 2], the cells the
+        robots believed they stood on (their localisation's), compared with the truth and kept when they differ."""
         self._close_contacts(set())
         if self._bar is not None:
             self._bar.total = self._bar.n  # the run is over: the bar ends full, whatever the estimate was
@@ -431,6 +447,8 @@ class Executor:
             "fleet": None if self.fleet is None else self.fleet.to_dict(),
             "pauses": self._pauses,
         }
+        if estimated is not None:
+            info["localisation"] = localisation_record(plan.positions, estimated)
         if self.safety is not None:
             info["safety"] = self.safety.report(float(self.data.time))
         success = not self._failure and bool(np.all(plan.positions[-1] == sc.goals))
@@ -452,6 +470,8 @@ class Executor:
             tilt=np.array(r["tilt"]),
             slip=np.array(r["slip"]),
             track_error=np.array(r["track_error"]).reshape(-1, N),
+            robot_step=np.array(r["robot_step"], dtype=np.int64).reshape(-1, N),
+            est_pose=np.array(r["est_pose"]).reshape(-1, N, 3),
             contacts=tuple(sorted(self._events, key=lambda e: (e.time, e.body_a, e.body_b))),
             plan=plan,
             step_start=np.array(self._step_start),
@@ -494,7 +514,7 @@ class GridExecutor(Executor):
         self._reset(progress, limit, estimate=True)
         cells = self._localise()
         prev = np.zeros(self._N, dtype=np.int64)
-        history, actions = [cells], []
+        history, truth, actions = [cells], [self._true_cells()], []  # believed (decisions) / true (verdict)
         done = bool(np.all(cells == sc.goals))
         state = new_decision_state(policy, 1, self._N)  # the collision shield's priorities (None without one)
         while not done and len(actions) < limit and not self._failure:
@@ -505,12 +525,13 @@ class GridExecutor(Executor):
             self._execute_step(cells, target)
             cells = self._localise()
             history.append(cells)
+            truth.append(self._true_cells())
             actions.append(a)
             prev = a
             done = bool(np.all(cells == sc.goals))
-        plan = Plan(np.array(history), np.array(actions, dtype=np.int64).reshape(-1, self._N), type(policy).__name__)
+        plan = Plan(np.array(truth), np.array(actions, dtype=np.int64).reshape(-1, self._N), type(policy).__name__)
         info = {"seed": int(seed), "max_steps": int(limit), "policy": type(policy).__name__}
-        return self._finish(plan, "policy", info)
+        return self._finish(plan, "policy", info, np.array(history))
 
     def run_plan(self, plan: Plan, progress: bool = False) -> PhysicsTrace:
         raise NotImplementedError
@@ -519,11 +540,11 @@ class GridExecutor(Executor):
         """Move every robot from ``cells`` to ``target`` (int[N, 2]): one decision step."""
         raise NotImplementedError
 
+    #: plan faults (judge kinds) this executor refuses before any robot moves, beyond the undrivable ones
+    refuses: tuple[str, ...] = ()
+
     def _check_plan(self, plan: Plan) -> None:
-        """Refuse what robots cannot even try (wrong start, a jump, off the map); conflicts are driven literally."""
-        bad = executable_violations(self.scenario, plan)
-        if bad:
-            raise InputError(f"plan: {bad[0].message}")
+        check_plan(self.scenario, plan, self.refuses)
 
     def _localise(self) -> np.ndarray:
         """Cells int[N, 2] of the robots; sets the failure when one is off its cell centre."""
@@ -537,6 +558,32 @@ class GridExecutor(Executor):
                 f"{tuple(cells[i].tolist())} (tolerance {self.config.cell_tolerance:g} m)"
             )
         return cells
+
+
+def check_plan(scenario: Scenario, plan: Plan, refuses: tuple[str, ...] = ()) -> None:
+    """Judge ``plan`` against ``scenario`` before any robot moves: a plan stamped for another scenario, or one
+    robots cannot even try (wrong start, a jump, off the map, or a fault of a kind in ``refuses``), is an
+    InputError; the remaining conflicts are driven as they are (see the executor)."""
+    check_identity(plan, scenario)
+    bad = executable_violations(scenario, plan)
+    bad += [v for v in judge_plan(scenario, plan) if v.kind in refuses]
+    if bad:
+        raise InputError(f"plan: {min(bad, key=lambda v: v.time).message}")
+
+
+def localisation_record(true: np.ndarray, estimated: np.ndarray) -> dict:
+    """Whether the believed cells int[T+1, N, 2] are the true ones at every decision; the first place they are
+    not and (then) the believed cells, for the audit to flag."""
+    agrees = bool(np.array_equal(true, estimated))
+    first = None
+    if not agrees:
+        t, i = (int(v) for v in np.argwhere(np.any(true != estimated, axis=-1))[0])
+        first = {"step": t, "robot": i, "estimated": estimated[t, i].tolist(), "true": true[t, i].tolist()}
+    return {
+        "agrees": agrees,
+        "first_disagreement": first,
+        "estimated_positions": None if agrees else estimated.tolist(),
+    }
 
 
 def grid_reference(scenario: Scenario, policy, seed: int, max_steps: int) -> Plan:

@@ -39,7 +39,7 @@ class LockstepExecutor(GridExecutor):
         self._check_plan(plan)
         self._reset(progress, plan.horizon)
         cells = self._localise()
-        history, actions = [cells], []
+        history, truth, actions = [cells], [self._true_cells()], []  # believed (the executor's) / true (verdict)
         for t in range(plan.horizon):
             if self._failure:
                 break
@@ -54,11 +54,10 @@ class LockstepExecutor(GridExecutor):
             self._execute_step(cells, plan.positions[t + 1])
             cells = self._localise()
             history.append(cells)
+            truth.append(self._true_cells())
             actions.append(plan.actions[t])
-        executed = Plan(
-            np.array(history), np.array(actions, dtype=np.int64).reshape(-1, self._N), plan.solver, plan.info
-        )
-        return self._finish(executed, "plan", {"solver": plan.solver, "horizon": plan.horizon})
+        executed = Plan(np.array(truth), np.array(actions, dtype=np.int64).reshape(-1, self._N), plan.solver, plan.info)
+        return self._finish(executed, "plan", {"solver": plan.solver, "horizon": plan.horizon}, np.array(history))
 
     def _step_geometry(self, cells: np.ndarray, target: np.ndarray) -> tuple:
         """One step's motion: (movers bool[N], start / end centres float[N, 2], start yaw float[N], turn float[N]
