@@ -53,7 +53,7 @@ def test_round_trip_gives_identical_q_values(tmp_path, name):
     path = save_checkpoint(tmp_path / f"{name}.pt", net)
     pol = load(path)
     obs = example_observation(33, seed=2)
-    _, field, prev, pos = check_observation(obs, rank=net.in_channels == 7)  # tirl_p also reads obs.rank
+    _, field, prev, pos = check_observation(obs, channels=net.in_channels)  # tirl_p / tirl_m read their channels
     with torch.no_grad():
         want = net(
             torch.from_numpy(field).float(),

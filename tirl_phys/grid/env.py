@@ -44,6 +44,7 @@ class BatchGridEnv:
     def reset(self) -> Observation:
         B, N = self.batch_size, self.num_agents
         self.positions = np.stack([sc.starts for sc in self.scenarios]).astype(np.int64)
+        self.prev_positions = self.positions.copy()  # the frame before (tirl_m's motion channels): no move at t=0
         self.prev_actions = np.zeros((B, N), dtype=np.int64)
         self.steps = np.zeros(B, dtype=np.int64)
         self.done = np.all(self.positions == self.goals, axis=(1, 2))  # already solved at t=0
@@ -61,7 +62,7 @@ class BatchGridEnv:
 
     def observe(self) -> Observation:
         """Observation of every agent: field [B, N, 6, 9, 9], prev_action [B, N, 5], position [B, N, 2]."""
-        return make_observation(self.observer, self.positions, self.prev_actions)
+        return make_observation(self.observer, self.positions, self.prev_actions, self.prev_positions)
 
     def step(self, actions: np.ndarray) -> tuple[Observation, np.ndarray, np.ndarray, np.ndarray]:
         """actions int[B, N] -> (obs, rewards float32[B, N], done bool[B], bounced bool[B, N]).
@@ -73,6 +74,7 @@ class BatchGridEnv:
         actions = np.where(act[:, None], actions, STAY)
         res = step_batch(self.obstacles, self.positions, self.goals, actions)
         rewards = np.where(act[:, None], res.rewards, 0.0).astype(np.float32)
+        self.prev_positions = self.positions
         self.positions = res.positions
         self.prev_actions = actions
         self.steps = self.steps + act

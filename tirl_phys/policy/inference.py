@@ -36,12 +36,15 @@ INFERENCE_CHUNK = 512
 
 
 def check_observation(
-    obs: Observation, rank: bool = False
+    obs: Observation, rank: bool = False, channels: int | None = None
 ) -> tuple[tuple[int, ...], np.ndarray, np.ndarray, np.ndarray]:
     """Leading shape + flat field [B,C,9,9], prev_action [B,5], position [B,2]; ValueError if malformed.
 
-    ``rank``: append the right-of-way channel (C = 7, for tirl_p) from ``obs.rank``; otherwise C = 6.
+    ``channels`` (the network's input channels; ``rank`` True = 7): 6 the view; 7 appends the right-of-way channel
+    (tirl_p) from ``obs.rank``; 14 appends the motion and cost-to-go channels (tirl_m) from ``obs.motion`` and
+    ``obs.ctg``.  Only the channels the network takes are read, so only they are computed (they are lazy).
     """
+    channels = channels if channels is not None else (CHANNELS + 1 if rank else CHANNELS)
     field = np.asarray(obs.field)
     if field.ndim < 4 or field.shape[-3:] != (CHANNELS, FOV, FOV):
         raise ValueError(f"observation field must be [..., {CHANNELS}, {FOV}, {FOV}], got {list(field.shape)}")
@@ -55,7 +58,7 @@ def check_observation(
         )
     B = int(np.prod(lead))
     field = field.reshape(B, CHANNELS, FOV, FOV)
-    if rank:
+    if channels == CHANNELS + 1:
         if obs.rank is None or np.shape(obs.rank) != lead + (FOV, FOV):
             got = None if obs.rank is None else list(np.shape(obs.rank))
             raise ValueError(
@@ -63,6 +66,20 @@ def check_observation(
                 f"got {got}"
             )
         field = np.concatenate([field, np.asarray(obs.rank).reshape(B, 1, FOV, FOV)], axis=1)  # [B, 7, 9, 9]
+    elif channels == CHANNELS + 8:
+        parts = [field]
+        for name in ("motion", "ctg"):
+            v = getattr(obs, name)
+            if v is None or np.shape(v) != lead + (4, FOV, FOV):
+                got = None if v is None else list(np.shape(v))
+                raise ValueError(
+                    f"this network needs the {name} channels: observation {name} must be "
+                    f"{list(lead) + [4, FOV, FOV]}, got {got}"
+                )
+            parts.append(np.asarray(v).reshape(B, 4, FOV, FOV))
+        field = np.concatenate(parts, axis=1)  # [B, 14, 9, 9]
+    elif channels != CHANNELS:
+        raise ValueError(f"no observation layout with {channels} channels")
     return lead, field, prev.reshape(B, NUM_ACTIONS), pos.reshape(B, 2)
 
 
@@ -129,7 +146,7 @@ class Policy:
 
     def q_values(self, obs: Observation) -> np.ndarray:
         """float32[..., 5] Q-values for every robot in ``obs`` (leading axes kept)."""
-        lead, field, prev, pos = check_observation(obs, rank=self.net.in_channels > CHANNELS)
+        lead, field, prev, pos = check_observation(obs, channels=self.net.in_channels)
         with torch.inference_mode():
             f = self._field(field)
             p = torch.from_numpy(np.ascontiguousarray(prev)).to(torch.float32)

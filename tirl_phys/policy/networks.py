@@ -5,7 +5,8 @@ numbering: 0 stay, 1 up, 2 down, 3 left, 4 right):
 
     forward(field float[B, C, 9, 9], prev_action float[B, 5], position float[B, 2]) -> q float[B, 5]
 
-with C = ``in_channels``: 6 (DHC's view), 7 for ``tirl_p`` (the view + the right-of-way channel).
+with C = ``in_channels``: 6 (DHC's view), 7 for ``tirl_p`` (the view + the right-of-way channel), 14 for
+``tirl_m`` (the view + 4 motion channels + 4 cost-to-go channels).
 
 Names (``NETWORKS``):
 
@@ -18,6 +19,9 @@ Names (``NETWORKS``):
 - ``"tirl_p"``: TIRL-P (beyond the paper): TIRL with a 7th input channel, the robots in view that
   outrank the observer (a lower index: the rules' right of way; :func:`tirl_phys.observation.outranking`),
   trained on labels that give way in the same order (:mod:`tirl_phys.experts.priority`).
+- ``"tirl_m"``: TIRL-M (issue 18): TIRL with 8 more channels that a robot sees without any message: the last
+  move of each robot in view (:func:`tirl_phys.observation.motion`) and its own goal's cost-to-go window
+  (:func:`tirl_phys.observation.cost_to_go`).
 - ``"tirl_pe"``: TIRL/PE ablation, identical but without positional embeddings.
 - ``"res2"``: Res-2 ablation, a ResNet-like CNN in place of the Transformer.
 - ``"dhc_cnn"``: DHC's observation encoder without its communication block and GRU
@@ -281,6 +285,18 @@ class TirlPNet(TirlNet):
     in_channels = CHANNELS + 1
 
 
+class TirlMNet(TirlNet):
+    """TIRL-M: TIRL whose patches also carry what on-board perception gives without a message (14 x 3 x 3 each).
+
+    Beside the 6 DHC channels: the move each robot in view made in its last step (4 displacement channels, from
+    two consecutive frames) and a thermometer-coded, clipped window of the robot's own cost-to-go relative to its
+    cell (4 channels; obstacles coded apart).  No neighbour goals (not observable).
+    """
+
+    name = "tirl_m"
+    in_channels = CHANNELS + 8
+
+
 # --------------------------------------------------------------------------- CNNs
 
 
@@ -368,6 +384,12 @@ NETWORKS: dict[str, NetworkEntry] = {
         NetworkEntry(
             "tirl_p", TirlPNet, TirlConfig, "TIRL-P: TIRL + a right-of-way channel (robots in view with a lower index)"
         ),
+        NetworkEntry(
+            "tirl_m",
+            TirlMNet,
+            TirlConfig,
+            "TIRL-M: TIRL + the last move of every robot in view and its own cost-to-go window (14 channels)",
+        ),
         NetworkEntry("tirl_pe", TirlPeNet, TirlConfig, "TIRL/PE ablation: TIRL without positional embeddings"),
         NetworkEntry("res2", Res2Net, Res2Config, "Res-2 ablation: ResNet-like CNN in place of the Transformer"),
         NetworkEntry("dhc_cnn", DhcCnnNet, DhcCnnConfig, "DHC-style CNN without communication (dueling head)"),
@@ -444,6 +466,7 @@ __all__ = [
     "Res2Net",
     "TirlConfig",
     "TirlNet",
+    "TirlMNet",
     "TirlPeNet",
     "build_network",
     "config_dict",

@@ -54,7 +54,13 @@ def example_observation(batch: int, seed: int = 0, size: int = 40) -> Observatio
     prev = np.eye(NUM_ACTIONS, dtype=bool)[rng.integers(0, NUM_ACTIONS, batch)]
     pos = rng.integers(0, size, (batch, 2)).astype(np.int64)
     rank = field[:, 0] & (rng.random((batch, FOV, FOV)) < 0.5)  # some of the robots in view outrank the observer
-    return Observation(field, prev, pos, rank)
+    move = rng.integers(0, 5, (batch, FOV, FOV))  # robots in view: 0 stayed, 1..4 moved that way
+    motion = (field[:, 0, None] & (move[:, None] == np.arange(1, 5)[None, :, None, None])).astype(bool)
+    ctg = rng.random((batch, 4, FOV, FOV)) < 0.3
+    ctg[:, 0] &= ctg[:, 1]  # thermometer: rel <= -3 implies rel <= -1, rel >= 3 implies rel >= 1
+    ctg[:, 3] &= ctg[:, 2]
+    ctg[:, 2] &= ~ctg[:, 1]
+    return Observation(field, prev, pos, rank, motion, ctg)
 
 
 def export_onnx(policy_or_path: Any, out: str | os.PathLike, opset: int = DEFAULT_OPSET) -> Path:
@@ -77,7 +83,7 @@ def export_onnx(policy_or_path: Any, out: str | os.PathLike, opset: int = DEFAUL
 
     from .inference import check_observation
 
-    _, ex_field, ex_prev, ex_pos = check_observation(example_observation(2), rank=net.in_channels > CHANNELS)
+    _, ex_field, ex_prev, ex_pos = check_observation(example_observation(2), channels=net.in_channels)
     args = (torch.from_numpy(ex_field), torch.from_numpy(ex_prev), torch.from_numpy(ex_pos))
     out = Path(out)
     was_training = net.training
@@ -172,7 +178,7 @@ class OnnxPolicy:
     def q_values(self, obs: Observation) -> np.ndarray:
         from .inference import check_observation
 
-        lead, field, prev, pos = check_observation(obs, rank=self.spec.channels > CHANNELS)
+        lead, field, prev, pos = check_observation(obs, channels=self.spec.channels)
         feeds = {
             "field": np.ascontiguousarray(field, dtype=bool),
             "prev_action": np.ascontiguousarray(prev, dtype=bool),

@@ -40,7 +40,7 @@ import torch
 from .. import __version__
 from ..atomic import write_bytes_atomic, write_text_atomic
 from ..errors import InputError
-from ..observation import BORDERS, CHANNELS, FOV, RANK_CHANNEL
+from ..observation import BORDERS, CHANNELS, CTG_CHANNELS, FOV, MOTION_CHANNELS, RANK_CHANNEL
 from ..rules import ACTION_NAMES
 from .action_selection import ActionSelection
 from .networks import NETWORKS, QNetwork, build_network, config_dict, make_config
@@ -52,7 +52,12 @@ FORMAT_VERSION = 1
 CARD_FORMAT = "tirl_phys.model_card"
 CHANNEL_NAMES = ("agents", "obstacles", "heuristic_up", "heuristic_down", "heuristic_left", "heuristic_right")
 #: the layouts a network may be trained on: the observation, or it plus the right-of-way channel (tirl_p)
-LAYOUTS = {CHANNELS: CHANNEL_NAMES, CHANNELS + 1: CHANNEL_NAMES + (RANK_CHANNEL,)}
+#: (tirl_m: + the last move of the robots in view and the own cost-to-go window)
+LAYOUTS = {
+    CHANNELS: CHANNEL_NAMES,
+    CHANNELS + 1: CHANNEL_NAMES + (RANK_CHANNEL,),
+    CHANNELS + 8: CHANNEL_NAMES + MOTION_CHANNELS + CTG_CHANNELS,
+}
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ import numpy as np
 from ..atomic import write_bytes_atomic
 from ..errors import InputError, ScenarioError
 from ..generate import random_scenario
-from ..observation import CHANNELS, FOV, BatchObserver, outranking
+from ..observation import CHANNELS, FOV, BatchObserver, cost_to_go, motion, outranking
 from ..plan import Plan
 from ..rules import NUM_ACTIONS, STAY
 from ..scenario import Scenario
@@ -469,12 +469,23 @@ class ExpertSamples:
         return np.bincount(self.stage, minlength=num_stages)
 
 
-def pack_fields(field: np.ndarray, rank: np.ndarray | None = None) -> np.ndarray:
-    """bool[M, 6, 9, 9] (+ rank bool[M, 9, 9] for the 7-channel input) -> packed uint8[M, 61 or 71]."""
+def pack_fields(field: np.ndarray, rank: np.ndarray | None = None, *extra: np.ndarray) -> np.ndarray:
+    """bool[M, 6, 9, 9] (+ rank bool[M, 9, 9] for the 7-channel input, or tirl_m's motion and ctg bool[M, 4, 9, 9]
+    as ``extra``) -> packed uint8[M, 61, 71 or 142]."""
     flat = np.asarray(field).reshape(len(field), -1)
-    if rank is not None:
-        flat = np.concatenate([flat, np.asarray(rank).reshape(len(rank), -1)], axis=1)  # [M, 567]
+    more = ([rank] if rank is not None else []) + list(extra)
+    if more:
+        flat = np.concatenate([flat] + [np.asarray(a).reshape(len(a), -1) for a in more], axis=1)  # [M, C * 81]
     return np.packbits(flat, axis=1)
+
+
+def observation_extras(obs, channels: int) -> list[np.ndarray]:
+    """The optional channels a ``channels``-channel network reads, from a flat Observation (rank, or motion + ctg)."""
+    if channels == CHANNELS + 1:
+        return [obs.rank]
+    if channels == CHANNELS + 8:
+        return [obs.motion, obs.ctg]
+    return []
 
 
 def demo_samples(
@@ -482,7 +493,9 @@ def demo_samples(
 ) -> ExpertSamples:
     """Every (time, agent) of a demo as an expert sample; "idle on goal" samples thinned to ``keep_idle``.
 
-    ``channels`` 7 appends the right-of-way channel (robots in view with a lower index) to each field.
+    ``channels`` 7 appends the right-of-way channel (robots in view with a lower index) to each field; 14 the motion
+    channels (the move each robot made into the state: the plan's previous step, none at t = 0) and the cost-to-go
+    window (tirl_m).
     """
     sc, plan = demo.scenario, demo.plan
     T, N = plan.horizon, sc.num_agents
@@ -490,13 +503,21 @@ def demo_samples(
     obs = BatchObserver(border)
     obs.reset(sc.obstacles[None], sc.goals[None])  # static layers once; then one cheap gather per time step
     field = np.concatenate([obs(pos[t][None])[0] for t in range(T)]).reshape(T * N, FIELD_BITS)  # bool[T*N, 486]
-    rank = outranking(pos).reshape(T * N, FOV * FOV) if channels > CHANNELS else None  # bool[T*N, 81]
+    extra = []
+    if channels == CHANNELS + 1:
+        extra = [outranking(pos).reshape(T * N, FOV * FOV)]  # bool[T*N, 81]
+    elif channels == CHANNELS + 8:
+        before = np.concatenate([pos[:1], pos[:-1]])  # [T, N, 2]: the frame before each state (t = 0: no move)
+        extra = [
+            motion(pos, before).reshape(T * N, -1),  # bool[T*N, 324]
+            np.concatenate([cost_to_go(obs, pos[t][None])[0] for t in range(T)]).reshape(T * N, -1),
+        ]
     prev = np.concatenate([np.full((1, N), STAY), plan.actions[:-1]]).reshape(-1)  # [T*N]
     label = plan.actions.reshape(-1)
     idle = (label == STAY) & np.all(pos == sc.goals[None], axis=-1).reshape(-1)
     keep = ~idle | (rng.random(T * N) < keep_idle)
     return ExpertSamples(
-        pack_fields(field[keep], None if rank is None else rank[keep]),
+        pack_fields(field[keep], None, *(e[keep] for e in extra)),
         prev[keep].astype(np.uint8),
         pos.reshape(-1, 2)[keep].astype(np.int16),
         label[keep].astype(np.uint8),
@@ -525,7 +546,7 @@ def build_samples(
 
 
 def unpack_fields(packed: np.ndarray, channels: int = CHANNELS) -> np.ndarray:
-    """uint8[B, 61 or 71] -> bool[B, C, 9, 9] (C = 6, or 7 with the right-of-way channel)."""
+    """uint8[B, 61, 71 or 142] -> bool[B, C, 9, 9] (C = 6, 7 with the right-of-way channel, 14 for tirl_m)."""
     return np.unpackbits(packed, axis=1, count=field_bits(channels)).view(bool).reshape(-1, channels, FOV, FOV)
 
 

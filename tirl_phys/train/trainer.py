@@ -336,7 +336,7 @@ class Trainer:
 
     def _pack(self, flat, m: np.ndarray) -> np.ndarray:
         """Packed input fields of ``flat[m]`` (with the right-of-way channel where the net takes it)."""
-        return ds.pack_fields(flat.field[m], flat.rank[m] if self.channels > ds.CHANNELS else None)
+        return ds.pack_fields(flat.field[m], None, *(e[m] for e in ds.observation_extras(flat, self.channels)))
 
     # ------------------------------------------------------------------ losses
     def losses(self):
@@ -631,7 +631,10 @@ class Trainer:
             "env": {
                 "scenarios": [_scenario_state(sc) for sc in env.scenarios],
                 "max_steps": env.max_steps,
-                **{k: getattr(env, k).copy() for k in ("positions", "prev_actions", "steps", "done", "truncated")},
+                **{
+                    k: getattr(env, k).copy()
+                    for k in ("positions", "prev_positions", "prev_actions", "steps", "done", "truncated")
+                },
             },
             "pending": [dict(st) for st in self._pending],
             "dagger_round_sizes": list(self._dagger_round_sizes),
@@ -662,6 +665,7 @@ class Trainer:
         self.env = BatchGridEnv([_scenario_from_state(d) for d in e["scenarios"]], e["max_steps"], self.config.border)
         for k in ("positions", "prev_actions", "steps", "done", "truncated"):
             setattr(self.env, k, e[k].copy())
+        self.env.prev_positions = e.get("prev_positions", e["positions"]).copy()  # runs saved before tirl_m
         from ..plan import Plan
 
         dag = [
