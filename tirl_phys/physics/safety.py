@@ -412,33 +412,34 @@ class SafetyLayer:
         v_meas = 0.5 * agv.wheel_radius * (wheel_vel[:, 0] + wheel_vel[:, 1])
         w_meas = agv.wheel_radius * (wheel_vel[:, 1] - wheel_vel[:, 0]) / agv.track
         v_ref, w_ref = vel[:, 0], vel[:, 1]
-        speed = np.maximum(np.abs(v_meas), np.abs(v_ref))
-        direction = np.where(np.abs(v_meas) > 0.02, np.sign(v_meas), np.sign(v_ref))
-        direction = np.where(speed > 1e-3, direction, 0.0)
-        prot, warn = field_lengths(speed, sp, self.dt)
-        turning = (np.abs(v_ref) < 0.05) & (np.maximum(np.abs(w_meas), np.abs(w_ref)) > 0.1)
-        turn = np.where(
-            turning, turn_radius(np.maximum(np.abs(w_meas), np.abs(w_ref)), agv.circumradius, sp, self.dt), 0.0
-        )
-        reach = float(max(warn.max() + agv.half_length, turn.max(), agv.circumradius)) + 0.05
-        # standing robots have no travel field: only moving or turning ones scan
-        # a travel field only uses the beams towards it (its corners seen from the centre, plus two beams)
-        half = math.atan2(agv.half_width + sp.side_margin, agv.half_length) + 2 * (2 * math.pi / sp.scanner.beams)
-        sector = np.where(turn > 0, 0.0, direction)
-        ranges = self.scanner.scan(d, true, t, cutoff=reach, active=(direction != 0) | (turn > 0), sector=sector,
-                                   half_angle=half)  # fmt: skip
-        if np.any(self.group >= 0):
-            owner = ex.scene.geom_robot[np.maximum(self.scanner.hit_geom, 0)]  # [N, B] robot hit (-1: none)
-            partner = (owner >= 0) & (self.scanner.hit_geom >= 0)
-            partner &= (self.group[:, None] >= 0) & (self.group[np.maximum(owner, 0)] == self.group[:, None])
-            ranges = np.where(partner, np.inf, ranges)
-        if self.scanner.scans != self._evaluated:  # the scanner evaluates its fields once per scan cycle
-            self._evaluated = self.scanner.scans
+        if self.scanner.due(t):  # a scan cycle: the fields of the current speeds, the scan, their evaluation
+            speed = np.maximum(np.abs(v_meas), np.abs(v_ref))
+            direction = np.where(np.abs(v_meas) > 0.02, np.sign(v_meas), np.sign(v_ref))
+            direction = np.where(speed > 1e-3, direction, 0.0)
+            prot, warn = field_lengths(speed, sp, self.dt)
+            turning = (np.abs(v_ref) < 0.05) & (np.maximum(np.abs(w_meas), np.abs(w_ref)) > 0.1)
+            turn = np.where(
+                turning, turn_radius(np.maximum(np.abs(w_meas), np.abs(w_ref)), agv.circumradius, sp, self.dt), 0.0
+            )
+            reach = float(max(warn.max() + agv.half_length, turn.max(), agv.circumradius)) + 0.05
+            # standing robots have no travel field: only moving or turning ones scan
+            # a travel field only uses the beams towards it (its corners seen from the centre, plus two beams)
+            half = math.atan2(agv.half_width + sp.side_margin, agv.half_length) + 2 * (2 * math.pi / sp.scanner.beams)
+            sector = np.where(turn > 0, 0.0, direction)
+            ranges = self.scanner.scan(d, true, t, cutoff=reach, active=(direction != 0) | (turn > 0), sector=sector,
+                                       half_angle=half)  # fmt: skip
+            if np.any(self.group >= 0):
+                owner = ex.scene.geom_robot[np.maximum(self.scanner.hit_geom, 0)]  # [N, B] robot hit (-1: none)
+                partner = (owner >= 0) & (self.scanner.hit_geom >= 0)
+                partner &= (self.group[:, None] >= 0) & (self.group[np.maximum(owner, 0)] == self.group[:, None])
+                ranges = np.where(partner, np.inf, ranges)
+            # the scanner evaluates its fields once per scan cycle
             pts = self.scanner.points(ranges)
             hit_p, hit_w, _ = field_hits(
                 pts, direction, agv.half_length, agv.half_width, prot, warn, sp.side_margin, turn
             )
             self.protective, self.warning = hit_p, hit_w
+            self.prot_len, self.warn_len, self.direction = prot, warn, direction
             self.seen = [self._what(i) if (hit_p[i] or hit_w[i]) else "" for i in range(N)]
         hit_p, hit_w, seen = self.protective, self.warning, self.seen
         # following error: the estimate against the reference (what the drive controller knows)
@@ -455,7 +456,6 @@ class SafetyLayer:
             self.moving_since_code if odo else None,
             est.code_read if odo else None,
         )  # fmt: skip
-        self.prot_len, self.warn_len, self.direction = prot, warn, direction
         # the drive's limit ramps down at the braking deceleration and up at the restart acceleration
         self.limit = ramp_limit(self.limit, target, sp.decel, sp.restart_accel, self.dt)
         self.limited_periods += np.isfinite(self.limit)
