@@ -159,18 +159,18 @@ def _path(goal: _Node) -> list[tuple[int, ...]]:
     return path
 
 
-def _search(scenario: Scenario, now, deadline: float, refine: float, seed: int, use_swap: bool, prio0=None):
-    lat = GridInstance(scenario)
+def _moves(lat: GridInstance, rnd: random.Random, use_swap: bool, prio0, stack: list):
+    """The search's three moves over one instance, as closures sharing its scratch arrays (fast lookups):
+    ``priorities`` (PIBT's, aged per step), ``successor`` (PIBT under a node's constraints) and ``rewrite``
+    (LaCAM*'s cost propagation; nodes that got cheaper go back on ``stack``)."""
     N = lat.num_agents
     goals = lat.goals
-    rnd = random.Random(seed)
     getbits = rnd.getrandbits
     cells = lat.height * lat.width
     occ_now = [NONE] * cells
     occ_next = [NONE] * cells
     orders = lat.orders
     nbrs = lat.nbrs
-    _recursion_room(N)
 
     def priorities(config, parent_prio):
         if parent_prio is None:
@@ -272,10 +272,22 @@ def _search(scenario: Scenario, now, deadline: float, refine: float, seed: int, 
                     if goal is not None and b.f < goal.g:
                         stack.append(b)  # cheaper now: worth searching on from it again
 
+    return priorities, successor, rewrite
+
+
+def _search(scenario: Scenario, now, deadline: float, refine: float, seed: int, use_swap: bool, prio0=None):
+    lat = GridInstance(scenario)
+    N = lat.num_agents
+    goals = lat.goals
+    rnd = random.Random(seed)
+    nbrs = lat.nbrs
+    _recursion_room(N)
+    stack: list[_Node] = []
+    priorities, successor, rewrite = _moves(lat, rnd, use_swap, prio0, stack)
     prio0, order0 = priorities(lat.starts, None)
     start = _Node(lat.starts, None, 0, lat.h(lat.starts), prio0, order0)
     explored = {start.config: start}
-    stack = [start]
+    stack.append(start)
     goal: _Node | None = None
     goal_time = None
     iters = 0
