@@ -402,12 +402,13 @@ def report_markdown(config: dict, summary: dict, worst: dict | None) -> str:
         f"- primary executor (the exit status and worst/): {config['executors'][0]}"
         + (f"; compared with: {', '.join(config['executors'][1:])}" if len(config["executors"]) > 1 else ""),
         "- units: lengths in mm, times in s; makespan inflation = makespan / ideal-fleet makespan, over the runs "
-        "that reached their goals (stopped: the executor ended the run; unfinished: a time or step limit)",
+        "that reached their goals (stopped: the executor ended the run; unfinished: a time or step limit); goals "
+        "and cells from the true poses (estimate wrong: runs where a robot's localisation believed another cell)",
         "",
         "| executor | runs | goals reached | CLEAN | MARGIN | COLLISION | runs with contacts | min clearance mm "
         "(min / p5 / median) | max track mm | makespan inflation (mean / p95, finished runs) | stopped | unfinished "
-        "| unsettled | merge saved s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| estimate wrong | unsettled | merge saved s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for ex, s in summary.items():
         v, c, m = s["verdicts"], s["min_clearance"], s["makespan_inflation"]
@@ -415,8 +416,8 @@ def report_markdown(config: dict, summary: dict, worst: dict | None) -> str:
         lines.append(
             f"| {ex} | {s['runs']} | {s['goals_reached']} | {v['CLEAN']} | {v['MARGIN']} | {v['COLLISION']} | "
             f"{s['runs_with_contacts']} | {_mm(c['min'])} / {_mm(c['p5'])} / {_mm(c['median'])} | "
-            f"{_mm(s['max_tracking_error'])} | {infl} | {s['stopped']} | {s['unfinished']} | {s['unsettled_steps']} "
-            f"| {s['merge_time_saved_s']:.1f} |"
+            f"{_mm(s['max_tracking_error'])} | {infl} | {s['stopped']} | {s['unfinished']} | "
+            f"{s['estimate_disagreed']} | {s['unsettled_steps']} | {s['merge_time_saved_s']:.1f} |"
         )
     lines += ["", "Verdicts per fault kind (a run counts under every kind present in its fleet):", ""]
     lines += ["| executor | fault | CLEAN | MARGIN | COLLISION |", "|---|---|---|---|---|"]
@@ -580,6 +581,7 @@ def summary_lines(report: dict) -> list[str]:
             f"{ex}: {s['runs']} runs, goals reached {s['goals_reached']}/{s['runs']}, CLEAN {v['CLEAN']} / "
             f"MARGIN {v['MARGIN']} / COLLISION {v['COLLISION']}, stopped {s['stopped']}, contacts {s['contacts']}, "
             f"min clearance {clr_text}, makespan inflation {infl_text}{role}"
+            + (f"; the estimate was wrong in {s['estimate_disagreed']} runs" if s.get("estimate_disagreed") else "")
         )
     return lines
 
