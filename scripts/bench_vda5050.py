@@ -64,6 +64,7 @@ def main(argv=None) -> int:
     p.add_argument("--real-time-factor", type=float, default=1.0, help="the twin's real-time factor (default 1)")
     p.add_argument("--duration", type=float, default=60.0, help="wall seconds of dispatching (default 60)")
     p.add_argument("--visualization-hz", type=float, default=5.0, help="visualization rate per vehicle")
+    p.add_argument("--sim-dt", type=float, default=None, help="the twin's physics timestep (default 0.005 s)")
     p.add_argument("--json", action="store_true", help="print the results as JSON only")
     args = p.parse_args(argv)
 
@@ -90,7 +91,7 @@ def main(argv=None) -> int:
         cmd = [sys.executable, "-m", "tirl_phys.cli", "twin", str(scen), "--broker", str(broker.address),
                "--real-time-factor", str(args.real_time_factor), "--visualization-hz", str(args.visualization_hz),
                "--time-limit", str(args.duration + 30), "--exit-when-idle", "1", "--out", str(Path(tmp) / "twin"),
-               "--no-progress"]  # fmt: skip
+               "--no-progress"] + (["--sim-dt", str(args.sim_dt)] if args.sim_dt else [])  # fmt: skip
         env = {**os.environ, "OMP_NUM_THREADS": "1"}
         twin = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
         try:
@@ -115,6 +116,7 @@ def main(argv=None) -> int:
         "vehicles": sc.num_agents,
         "solver": args.solver,
         "real_time_factor": args.real_time_factor,
+        "sim_dt": args.sim_dt or 0.005,
         "achieved_real_time_factor": twin_summary.get("achieved_real_time_factor"),
         "duration_s": round(wall, 2),
         "finished": result.finished,

@@ -16,7 +16,7 @@ import json
 import sys
 from pathlib import Path
 
-from .twin import add_twin_options, fleet_of, twin_config
+from .twin import add_twin_options, executor_config, fleet_of, twin_config
 
 NAME = "dispatch"
 HELP = "send a grid plan (--solver or --plan) to VDA 5050 vehicles as orders with a release horizon and follow them"
@@ -90,6 +90,7 @@ def run(args) -> int:
 
                 try:
                     twin_box["run"] = run_twin(sc, out / "twin", address, twin_config(args, exit_when_idle=None),
+                                               config=executor_config(args),
                                                fleet=fleet, thresholds=thresholds, progress=False,
                                                video=args.video, rerun=args.rerun, size=size, speed=speed,
                                                safety=args.safety,

@@ -41,6 +41,9 @@ def add_twin_options(p) -> None:
         metavar="S",
         help="state period while driving, wall seconds (default 1; always on events, and >= every 30 s)",
     )
+    p.add_argument("--sim-dt", type=float, default=None, metavar="S",
+                   help="physics timestep (s, default 0.005; controller every 2 x S unless --control-dt)")  # fmt: skip
+    p.add_argument("--control-dt", type=float, default=None, metavar="S", help="controller period (s, default 0.01)")
     p.add_argument("--safety", choices=("on", "off"), default="off",
                    help="on: the safety layer (scanner fields, protective stops, slowdowns; state.safetyState."
                         "fieldViolation reports its protective field); default off")  # fmt: skip
@@ -61,6 +64,16 @@ def twin_config(args, exit_when_idle=None, time_limit=None):
         exit_when_idle=exit_when_idle,
         time_limit=time_limit,
     )
+
+
+def executor_config(args):
+    """ExecutorConfig from --sim-dt / --control-dt (the defaults otherwise), as ``simulate`` reads them."""
+    from ..physics.executors import ExecutorConfig
+
+    overrides = {k: v for k, v in (("sim_dt", args.sim_dt), ("control_dt", args.control_dt)) if v is not None}
+    if "sim_dt" in overrides and "control_dt" not in overrides:
+        overrides["control_dt"] = 2 * overrides["sim_dt"]
+    return ExecutorConfig(**overrides)
 
 
 def fleet_of(args, num_robots: int):
@@ -100,7 +113,8 @@ def run(args) -> int:
     # ignored, as for a background job of a non-interactive shell)
     handlers = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        run_ = run_twin(sc, args.out, address, twin, fleet=fleet, thresholds=thresholds, video=args.video,
+        run_ = run_twin(sc, args.out, address, twin, config=executor_config(args), fleet=fleet, thresholds=thresholds,
+                        video=args.video,
                         rerun=args.rerun, size=size, speed=speed, progress=not args.no_progress,
                         info={"scenario_file": str(args.scenario)}, stop=stop, safety=args.safety)  # fmt: skip
     finally:
