@@ -48,14 +48,14 @@ def side_for(robots: int) -> int:
     return SIDES.get(robots, max(24, int(round((robots * 12) ** 0.5))))
 
 
-def row(robots: int, size: int, steps: int, seed: int, time_limit: float) -> dict:
+def row(robots: int, size: int, steps: int, seed: int, time_limit: float, sleep: bool = False) -> dict:
     """One measured row, in this process (the parent runs each row in a child process)."""
     import numpy as np
 
     from tirl_phys.benchmarks.specs import resolve_scenario
     from tirl_phys.experts.solver import solve_detailed
     from tirl_phys.physics.audit import audit
-    from tirl_phys.physics.executor import make_executor
+    from tirl_phys.physics.executor import ExecutorConfig, make_executor
     from tirl_phys.physics.fleet import preset
     from tirl_phys.plan import Plan
 
@@ -70,7 +70,7 @@ def row(robots: int, size: int, steps: int, seed: int, time_limit: float) -> dic
     driven = Plan(np.asarray(full.positions)[: steps + 1], solver=full.solver)
     fleet = preset("realistic").sample(robots, seed)
     c0, t0 = time.process_time(), time.perf_counter()
-    ex = make_executor("adg", sc, fleet=fleet)
+    ex = make_executor("adg", sc, config=ExecutorConfig(sleep=sleep), fleet=fleet)
     build_cpu, build_wall = time.process_time() - c0, time.perf_counter() - t0
     c0, t0 = time.process_time(), time.perf_counter()
     trace = ex.run_plan(driven)
@@ -98,13 +98,14 @@ def row(robots: int, size: int, steps: int, seed: int, time_limit: float) -> dic
         "min_clearance_m": rep["clearance"]["min"],
         "audit": result.grade,
         "target_rtf": TARGETS.get(robots),
+        "sleep": sleep,
     }
 
 
-def run_row(robots: int, size: int, steps: int, seed: int, time_limit: float) -> dict:
+def run_row(robots: int, size: int, steps: int, seed: int, time_limit: float, sleep: bool = False) -> dict:
     """``row`` in a fresh Python process: its peak memory is that row's alone."""
     cmd = [sys.executable, __file__, "--row", str(robots), "--size", str(size), "--steps", str(steps),
-           "--seed", str(seed), "--time-limit", str(time_limit)]  # fmt: skip
+           "--seed", str(seed), "--time-limit", str(time_limit)] + (["--sleep"] if sleep else [])  # fmt: skip
     out = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
     if out.returncode != 0:
         return {"robots": robots, "error": out.stderr.strip().splitlines()[-1] if out.stderr.strip() else "failed"}
@@ -169,6 +170,7 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=12, help="decision steps of the plan driven per row (default 12)")
     ap.add_argument("--seed", type=int, default=0, help="scenario seed, fleet sample and LaCAM tie-breaks")
     ap.add_argument("--time-limit", type=float, default=300.0, help="LaCAM's CPU-time limit per row (s)")
+    ap.add_argument("--sleep", action="store_true", help="robots standing still sleep in MuJoCo (ExecutorConfig.sleep)")
     ap.add_argument("--baseline", default=None, metavar="GIT_REF", help="also compare bench_physics/bench_grid")
     ap.add_argument("--physics-args", default="", help="arguments for bench_physics under --baseline")
     ap.add_argument("--grid-args", default="", help="arguments for bench_grid under --baseline")
@@ -176,9 +178,11 @@ def main() -> int:
     args = ap.parse_args()
     if args.row is not None:
         size = args.size or side_for(args.row)
-        print(json.dumps(row(args.row, size, args.steps, args.seed, args.time_limit)))
+        print(json.dumps(row(args.row, size, args.steps, args.seed, args.time_limit, args.sleep)))
         return 0
-    rows = [run_row(n, args.size or side_for(n), args.steps, args.seed, args.time_limit) for n in args.robots]
+    rows = [
+        run_row(n, args.size or side_for(n), args.steps, args.seed, args.time_limit, args.sleep) for n in args.robots
+    ]
     res: dict = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, one thread per process",
         "rows": rows,
@@ -188,7 +192,8 @@ def main() -> int:
     if args.json:
         print(json.dumps(res, indent=1))
         return 0
-    print(f"# {res['machine']}; adg executor, realistic fleet, per-step monitor, audit; CPU time")
+    asleep = ", robots at rest asleep" if args.sleep else ""
+    print(f"# {res['machine']}; adg executor, realistic fleet{asleep}, per-step monitor, audit; CPU time")
     print(f"{'robots':>6} {'map':>8} {'steps':>5} {'sim s':>7} {'build s':>7} {'cpu s':>7} {'RTF':>7} {'target':>6} "
           f"{'peak MB':>8} {'plan s':>7} {'contacts':>8} {'audit':>9}")  # fmt: skip
     for r in rows:

@@ -213,9 +213,17 @@ def _place_robots(spec: mujoco.MjSpec, robot: mujoco.MjSpec, starts_xy: np.ndarr
 
 
 def build_scene(
-    scenario: Scenario, agv: AgvParams | None = None, sim_dt: float = 0.005, check_fit: bool = True
+    scenario: Scenario,
+    agv: AgvParams | None = None,
+    sim_dt: float = 0.005,
+    check_fit: bool = True,
+    sleep: bool = False,
 ) -> Scene:
     """The MuJoCo scene of ``scenario`` with one ``agv`` per robot.
+
+    ``sleep``: robots that stand still fall asleep (``mjENBL_SLEEP``, each robot's tree allowed to sleep
+    although it is actuated; MuJoCo then skips it until a contact or the executor wakes it): a robot at rest
+    costs almost nothing (measured, 256 robots on 64x64: 3.6 ms a physics step awake, 0.5 ms asleep).
 
     ``sim_dt`` is the physics timestep written into the model (the executor passes its setting).
     ``check_fit``: refuse (InputError) an AGV whose footprint is not safe on the scenario's cells
@@ -351,6 +359,13 @@ def build_scene(
     _place_robots(spec, robot_spec, starts_xy)
     names = [consts.ROBOT_PREFIX.format(i).rstrip("/") for i in range(scenario.num_agents)]
 
+    if sleep:
+        spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
+        for b in spec.worldbody.bodies:
+            if b.name.startswith(consts.ROBOT_PREFIX.format("").rstrip("/")) and b.name.endswith(
+                "/" + consts.BASE_BODY
+            ):
+                b.sleep = mujoco.mjtSleepPolicy.mjSLEEP_ALLOWED  # actuated trees never sleep unless allowed
     model = spec.compile()
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)

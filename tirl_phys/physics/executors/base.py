@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+from tqdm import tqdm
 
 from ...distance import UNREACHABLE, distance_tables
 from ...errors import InputError
@@ -63,6 +64,8 @@ class ExecutorConfig:
     (None: the grid world's, 256 / 386).  allow_reverse: a robot that must go the way it faces away
     from drives backwards instead of turning 180 degrees (diff-drive AGVs are bidirectional).
     check_fit: refuse an AGV too large for the cells (False only to study unsafe footprints).
+    sleep: robots standing still sleep in MuJoCo (``build_scene(sleep=True)``) and are woken when commanded
+    (a wheel command above ``WAKE_BELOW`` rad/s); off by default (the historical, bit-identical physics).
     """
 
     sim_dt: float = 0.005
@@ -82,6 +85,7 @@ class ExecutorConfig:
     max_steps: int | None = None
     allow_reverse: bool = True
     check_fit: bool = True
+    sleep: bool = False
 
     def __post_init__(self) -> None:
         for name in ("sim_dt", "control_dt", "record_dt", "settle_position", "settle_heading", "cell_tolerance"):
@@ -116,8 +120,14 @@ class ExecutorConfig:
         return Limits(self.omega_max, self.alpha_max, self.angular_jerk_max)
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        if not self.sleep:  # the historical physics: listed only when on, so earlier runs' settings compare equal
+            del d["sleep"]
+        return d
 
+
+#: rad/s: a wheel command at most this small leaves a sleeping robot asleep (ExecutorConfig.sleep)
+WAKE_BELOW = 1e-3
 
 MONITOR_ARRAYS = ("clearance", "clearance_pair", "obstacle_clearance", "obstacle_robot", "tilt", "slip")
 
@@ -144,7 +154,7 @@ class Executor:
         agv = agv or AgvParams()
         if cfg.v_max > agv.max_speed():
             raise InputError(f"v_max {cfg.v_max:g} m/s exceeds what the AGV's wheels allow ({agv.max_speed():g} m/s)")
-        self.scene: Scene = build_scene(scenario, agv, sim_dt=cfg.sim_dt, check_fit=cfg.check_fit)
+        self.scene: Scene = build_scene(scenario, agv, sim_dt=cfg.sim_dt, check_fit=cfg.check_fit, sleep=cfg.sleep)
         self.agv = agv
         self.model: mujoco.MjModel = self.scene.model
         self.data: mujoco.MjData = self.scene.data
@@ -237,8 +247,6 @@ class Executor:
         self._record()
         self._bar = None
         if progress:
-            from tqdm import tqdm
-
             if estimate:
                 total = min(total, self._estimated_steps())
             self._bar = tqdm(total=max(int(total), 1), unit=unit, desc=f"physics {self.scenario.name}", leave=False)
@@ -317,7 +325,17 @@ class Executor:
             issued = wheels
         if self.safety is not None:
             wheels = self.safety.drive(issued, wheels)  # drive-side: the safe speed limit, past the delay line
+        if self.config.sleep:
+            self._wake(wheels)
         self.data.ctrl[self._act] = wheels
+
+    def _wake(self, wheels: np.ndarray) -> None:
+        """Wake the sleeping robots whose servos get a command: MuJoCo wakes a tree whose qvel is written (a
+        nudge of 1e-12 rad/s on its yaw rate); a sleeping robot's tiny feedback commands are left unapplied."""
+        tree = self.model.body_treeid[self.scene.body]  # [N]
+        wake = (self.data.tree_awake[tree] == 0) & (np.abs(wheels).max(axis=1) > WAKE_BELOW)
+        if wake.any():
+            self.data.qvel[self._vidx[wake, 5]] += 1e-12
 
     def _physics_step(self, ref_now: np.ndarray) -> None:
         m, d = self.model, self.data
