@@ -37,7 +37,7 @@ class ScannerSpec:
     height: scan plane above the floor (m); tolerance: the scanner's measurement tolerance TZ (m), a
     supplement of every protective field."""
 
-    beams: int = 180
+    beams: int = 120
     fov: float = 2 * math.pi
     max_range: float = 3.0
     scan_time: float = 0.030
