@@ -38,9 +38,9 @@ from ..scenario import Scenario
 from .env import BatchLifelongEnv, LifelongObserver
 
 SOLVERS = ("pibt", "lacam")
-DEFAULT_WINDOW = 0  # LaCAM plans to the goals themselves (chosen on validation seeds, docs/lifelong.md)
-DEFAULT_HORIZON = 2
-LACAM_TIME_LIMIT = 2.0  # s per replan; past it the step is a PIBT step
+DEFAULT_WINDOW = 0  # LaCAM plans to the goals themselves (docs/lifelong.md)
+DEFAULT_HORIZON = 1  # replan every step: 3.90 vs 3.83 goals/step at H = 2 on pogema-lifelong:17-21:64:0
+LACAM_TIME_LIMIT = 0.3  # CPU s per replan; past it the step is a PIBT step (and the next step replans)
 
 
 class PibtCore:
