@@ -130,6 +130,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", type=int, default=24)
     ap.add_argument("--temperature", type=float, default=0.3)
     ap.add_argument("--seed", type=int, default=90210, help="validation seed (own cases; not the DHC set)")
+    ap.add_argument(
+        "--merge", action="append", default=[], help="another scaling.json whose points (same cases) are taken in"
+    )
     ap.add_argument("--out", required=True)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
@@ -145,6 +148,13 @@ def main(argv=None) -> int:
     )
     cache = {(p["curve"], p["snapshot"]): p for p in old.get("points", [])} if same else {}
     refs_old = {r["policy"]: r for r in old.get("references", [])} if same else {}
+    for other in args.merge:  # points measured by another call (e.g. in parallel) on the same cases
+        o = json.loads(Path(other).read_text())
+        if all(
+            o.get(k) == v for k, v in (("seed", args.seed), ("cases", args.cases), ("temperature", args.temperature))
+        ):
+            cache.update({(p["curve"], p["snapshot"]): p for p in o.get("points", [])})
+            refs_old.update({r["policy"]: r for r in o.get("references", [])})
     todo = []
     for spec in args.curve:
         label, run = spec.split("=", 1)
@@ -164,6 +174,8 @@ def main(argv=None) -> int:
             }
         references.append(r)
         bar.update(1)
+        result = _result(args, keys, list(cache.values()), references, t0)  # saved at once: evaluations are slow
+        write_text_atomic(out / "scaling.json", json.dumps(result, indent=1) + "\n")
     for label, samples, path, update in todo:
         p = cache.get((label, str(path)))
         if p is None or any(k not in p["results"] for k in keys):
@@ -173,8 +185,8 @@ def main(argv=None) -> int:
                 "samples_seen": int(samples),
                 "update": update,
                 "snapshot": str(path),
-                "network": pol.network.name,
-                "parameters": int(sum(t.numel() for t in pol.network.parameters())),
+                "network": pol.net.name,
+                "parameters": int(sum(t.numel() for t in pol.net.parameters())),
                 "results": evaluate(str(path), settings, args.cases, args.temperature, args.seed),
             }
         points.append(p)
