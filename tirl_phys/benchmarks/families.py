@@ -14,12 +14,13 @@ free component, so every start reaches its goal.
   blocks ``depth`` rows tall and K columns long (K drawn per case from ``lengths``), rows of blocks separated by
   one-cell aisles, columns of blocks by cross aisles 1 or 2 cells wide (drawn per case); the grid of blocks is
   centred, and the leftover is free floor.
-- **large warehouse** (SIZE >= ``LARGE_SIDE``, e.g. 100-200 with 256-1,024 robots): the same shelf rows and
-  aisles inside a wider staging border (``LARGE_BORDER`` cells: the highway around the storage area), and pick
-  stations on the west and east walls: every ``STATION_PITCH``-th row a station desk (an obstacle cell in the
-  outer column) with its pick cell in front of it.  A quarter of the robots (at most one per pick cell) are
-  sent to pick cells, the others to cells across the storage area; all 2N cells stay distinct.  Smaller
-  warehouses are drawn exactly as before (the held-out suite's cases do not change).
+- **large warehouse** (SIZE >= ``LARGE_SIDE``, e.g. 100-200 with 256-1,024 robots): shelf blocks of the same
+  depth and lengths with two-way aisles (``LARGE_AISLE`` cells) inside a wider staging border (``LARGE_BORDER``
+  cells: the highway around the storage area), and pick stations on the west and east walls: every
+  ``STATION_PITCH``-th row a station desk (an obstacle cell in the outer column) with its pick cell in front
+  of it.  A quarter of the robots (at most one per pick cell) are sent to pick cells, the others to cells
+  across the storage area; all 2N cells stay distinct.  Smaller warehouses are drawn exactly as before (the
+  held-out suite's cases do not change).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ SHELF_LENGTHS = (3, 4, 5, 6)
 BORDER = 2
 LARGE_SIDE = 100  # warehouses this wide and wider get the staging highway and pick stations
 LARGE_BORDER = 4
+LARGE_AISLE = 2  # cells: two-way aisles between the shelf rows and columns of a large warehouse
 STATION_PITCH = 3  # rows between pick stations along a wall
 
 
@@ -119,8 +121,25 @@ def pick_cells(size: int) -> np.ndarray:
 
 
 def large_warehouse_map(rng: np.random.Generator, size: int) -> np.ndarray:
-    """bool[size, size]: shelf rows and aisles inside a ``LARGE_BORDER`` highway, station desks on two walls."""
-    obst = warehouse_map(rng, size, border=LARGE_BORDER)
+    """bool[size, size]: shelf rows and two-way aisles inside a ``LARGE_BORDER`` highway, station desks on two walls.
+
+    Aisles are ``LARGE_AISLE`` cells wide (between block rows and between block columns): robots parked on
+    their goals in an aisle leave a lane free, as AGV aisles do.
+    """
+    length = int(SHELF_LENGTHS[int(rng.integers(len(SHELF_LENGTHS)))])
+    inner = size - 2 * LARGE_BORDER
+    rows = (inner + LARGE_AISLE) // (SHELF_DEPTH + LARGE_AISLE)
+    cols = max(1, (inner + LARGE_AISLE) // (length + LARGE_AISLE))
+    height = rows * SHELF_DEPTH + (rows - 1) * LARGE_AISLE
+    width = cols * length + (cols - 1) * LARGE_AISLE
+    top = LARGE_BORDER + (inner - height) // 2
+    left = LARGE_BORDER + (inner - width) // 2
+    obst = np.zeros((size, size), dtype=bool)
+    for a in range(rows):
+        r0 = top + a * (SHELF_DEPTH + LARGE_AISLE)
+        for b in range(cols):
+            c0 = left + b * (length + LARGE_AISLE)
+            obst[r0 : r0 + SHELF_DEPTH, c0 : c0 + length] = True
     picks = pick_cells(size)
     desk_col = np.where(picks[:, 1] == 1, 0, size - 1)  # the desk sits against the wall, behind its pick cell
     obst[picks[:, 0], desk_col] = True
