@@ -1,7 +1,8 @@
 """The master-control side: dispatch a plan's orders to the vehicles and release them as the states come in.
 
 :class:`Dispatcher` connects to the broker, waits (bounded) until every vehicle's retained ``connection`` says
-ONLINE and a first ``state`` arrived, sends each robot its first order (base + horizon, :class:`~.orders.OrderBook`),
+ONLINE and a first ``state`` arrived (asked for with ``stateRequest``: an idle vehicle states every 30 s),
+sends each robot its first order (base + horizon, :class:`~.orders.OrderBook`),
 then follows the ``state`` messages: each new ``lastNodeSequenceId`` may release other robots' nodes, sent as
 order updates.  An update a vehicle's state does not acknowledge (its ``orderUpdateId``) within ``resend_after``
 seconds is sent again (the standard's resend; at most ``max_resends`` times); one still missing at the end is a
@@ -17,9 +18,9 @@ import time
 from dataclasses import dataclass, field
 
 from .broker import BrokerAddress
-from .messages import incoming, parse_timestamp, split_topic, topic
+from .messages import incoming, instant_action, instant_actions_message, outgoing, parse_timestamp, split_topic, topic
 from .orders import OrderBook
-from .schema import MessageError, parse
+from .schema import MessageError, check, parse
 from .transport import Endpoint, TrafficLog, encode
 
 ORDER_ERRORS = ("validationError", "orderError", "noRouteError", "orderUpdateError")
@@ -94,6 +95,16 @@ class Dispatcher:
         self.endpoint.publish(tp, payload)
         self.traffic.add("out", tp, payload, time.time())
 
+    def _request_state(self, i: int) -> None:
+        b = self.book
+        h = b.headers[i].header("instantActions", b.manufacturer, b.serials[i], b.version)
+        msg = instant_actions_message(h, [instant_action("stateRequest", f"state-request-{h['headerId']}")])
+        msg = check(outgoing(msg, "instantActions", b.version), "instantActions", b.version, b.serials[i])
+        tp = topic(b.manufacturer, b.serials[i], "instantActions", b.version)
+        payload = encode(msg)
+        self.endpoint.publish(tp, payload)
+        self.traffic.add("out", tp, payload, time.time())
+
     def run(self, timeout: float = 600.0, connect_timeout: float = 30.0, progress=None) -> DispatchResult:
         book, N = self.book, len(self.book.serials)
         res = DispatchResult(False, "", planned={s: [f"r{c[0]}c{c[1]}" for c in p]
@@ -107,7 +118,12 @@ class Dispatcher:
         try:
             # 1. every vehicle ONLINE with a state (bounded)
             deadline = time.monotonic() + connect_timeout
+            asked = time.monotonic()
             while len(online) < N or len(seen_state) < N:
+                if time.monotonic() - asked > 0.5:  # an idle vehicle states only every 30 s: ask (stateRequest)
+                    asked = time.monotonic()
+                    for i in sorted(online - seen_state):
+                        self._request_state(i)
                 if time.monotonic() > deadline:
                     missing = [s for i, s in enumerate(book.serials) if i not in online or i not in seen_state]
                     res.reason = f"vehicles not ONLINE within {connect_timeout:g} s: {', '.join(missing[:5])}"
