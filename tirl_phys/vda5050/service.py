@@ -80,6 +80,30 @@ class VehicleSession:
                 ep.drop()
 
 
+class _progress_bar:
+    """A tqdm bar of the simulated seconds served (rate: the real-time factor), nodes traversed and messages."""
+
+    def __init__(self, ex: TwinExecutor):
+        from tqdm import tqdm  # lazy: only with progress output
+
+        self.bar = tqdm(unit="sim s", desc="twin", bar_format="{desc}: {n:.1f} sim s [{elapsed}, {rate_fmt}]{postfix}")
+        self._next = 0.0
+
+    def __call__(self, ex: TwinExecutor) -> None:
+        now = time.monotonic()
+        if now < self._next:
+            return
+        self._next = now + 0.5
+        self.bar.update(float(ex.data.time) - self.bar.n)
+        nodes = sum(len(lg.traversed) for lg in ex.logic)
+        st = ex.stats
+        self.bar.set_postfix(orders=st["orders"], updates=st["order_updates"], nodes=nodes, sent=st["sent"],
+                             refresh=False)  # fmt: skip
+
+    def close(self) -> None:
+        self.bar.close()
+
+
 def run_twin(scenario, out, address: BrokerAddress | None, twin: TwinConfig, *, config: ExecutorConfig | None = None,
              fleet=None, thresholds=None, video: bool = False, rerun: bool = False, size=(640, 480), speed=None,
              progress: bool = True, source: str = "vda5050", info: dict | None = None, on_ready=None,
@@ -111,7 +135,12 @@ def run_twin(scenario, out, address: BrokerAddress | None, twin: TwinConfig, *, 
                   f"{',...' if len(ex.serials) > 4 else ''}}}/...)", flush=True)  # fmt: skip
         if on_ready is not None:
             on_ready(address)
-        ex.serve(stop=stop)
+        bar = _progress_bar(ex) if progress else None
+        try:
+            ex.serve(stop=stop, progress=bar)
+        finally:
+            if bar is not None:
+                bar.close()
         session.close()
     finally:
         traffic.close()
