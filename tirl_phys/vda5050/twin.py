@@ -48,6 +48,7 @@ COLLINEAR = 1e-6  # |cross product| (m) below which the next node continues a st
 # cell-centre crossings are looked for every this many control periods: at 0.5 m/s a robot moves 2 cm in 4
 # periods of 10 ms, well inside the 5 cm window (cell_tolerance) around a centre it drives through
 CROSSING_EVERY = 4
+YIELD_AFTER_PUBLISH = 0.0005  # s
 INIT_POSITION_TOLERANCE = (0.25, 0.35)  # m, rad: an initPosition this far from what the sensors see is refused
 
 
@@ -244,7 +245,10 @@ class TwinExecutor(Executor):
                 if got:
                     last_in = now_wall
                 self._control_period()
-                self._publish_due(time.monotonic())
+                if self._publish_due(time.monotonic()):
+                    # let the vehicles' network threads write what was just published: behind the clock the
+                    # physics thread would otherwise hand them the GIL one at a time, 5 ms apart
+                    time.sleep(YIELD_AFTER_PUBLISH)
                 elapsed = time.perf_counter() - wall0
                 if tw.time_limit is not None and elapsed >= tw.time_limit:
                     break
@@ -657,8 +661,10 @@ class TwinExecutor(Executor):
                "referenceStateHeaderId": state_header}  # fmt: skip
         return self.wire(i, "visualization", msg)
 
-    def _publish_due(self, now: float) -> None:
+    def _publish_due(self, now: float) -> int:
+        """Publish the states and visualizations due; returns how many."""
         tw = self.twin
+        sent = self.stats["sent"]
         for i, lg in enumerate(self.logic):
             driving = self._phase[i] != IDLE
             interval = tw.driving_state_interval if driving else tw.state_interval
@@ -670,6 +676,7 @@ class TwinExecutor(Executor):
             self._last_vis = now
             for i in range(self._N):
                 self._publish(i, "visualization", self.visualization(i, self.headers[i].last("state")))
+        return self.stats["sent"] - sent
 
     # ------------------------------------------------------------------ the run's trace
     def executed_plan(self) -> Plan:
