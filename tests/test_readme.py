@@ -55,20 +55,31 @@ def test_readme_is_at_most_300_lines():
     assert len(_text().splitlines()) <= 300
 
 
-def test_every_documented_command_and_option_exists():
+#: the result pages whose commands must run as written too (the README's are checked above)
+RESULT_PAGES = [
+    "docs/baselines.md",
+    "docs/evaluation.md",
+    "docs/physics.md",
+    "docs/performance.md",
+    "policies/README.md",
+]
+
+
+@pytest.mark.parametrize("page", ["README.md", *RESULT_PAGES])
+def test_every_documented_command_and_option_exists(page):
     parsers = _subparsers()
     seen = set()
-    for inv in _invocations(_text()):
+    for inv in _invocations((ROOT / page).read_text(encoding="utf-8")):
         words = inv.split()
         name = words[1]
         if name.startswith("-") or name.isupper():  # tirl-phys --help, tirl-phys COMMAND --help
             continue
-        assert name in parsers, f"README names a command that does not exist: {inv!r}"
+        assert name in parsers, f"{page} names a command that does not exist: {inv!r}"
         seen.add(name)
         known = {s for a in parsers[name]._actions for s in a.option_strings}
         for opt in re.findall(r"(?<![\w-])(--[a-z][a-z0-9-]*)", inv):
-            assert opt in known, f"README: tirl-phys {name} has no option {opt} ({inv!r})"
-    assert seen, "no tirl-phys command found in the README"
+            assert opt in known, f"{page}: tirl-phys {name} has no option {opt} ({inv!r})"
+    assert seen or page != "README.md", "no tirl-phys command found in the README"
 
 
 def test_every_command_has_a_row_in_the_command_table():
