@@ -6,6 +6,12 @@ Each row steps B DHC benchmark cases of one setting together with random joint
 actions (drawn up front) and builds every agent's observation after every step.
 "agent-steps/s" is per second of this process's CPU time (the one-core figure, robust on a
 shared machine); "wall" is the same per wall-clock second.
+
+``--pogema [PYTHON]`` adds POGEMA (the optional comparison; ``pip install pogema``) on the same setting:
+40x40, 64 agents, density 0.3, a 9x9 view (obs_radius 4), ``--batches`` environments stepped one after the
+other with random actions, CPU time of a child process.  POGEMA pins an older numpy and gymnasium than this
+project, so it usually lives in its own environment: pass that environment's interpreter as PYTHON.  Without
+pogema the row is skipped with a message.
 """
 
 from __future__ import annotations
@@ -13,6 +19,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
+import sys
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -47,6 +55,39 @@ def bench(size: int, agents: int, batch: int, steps: int, seed: int = 0) -> dict
     }
 
 
+POGEMA = """
+import json, sys, time
+import numpy as np
+try:
+    from pogema import GridConfig, pogema_v0
+except ImportError as exc:
+    print(json.dumps({"error": f"pogema not importable ({exc})"})); sys.exit(0)
+size, agents, batch, steps = (int(v) for v in sys.argv[1:5])
+envs = [pogema_v0(GridConfig(size=size, num_agents=agents, density=0.3, obs_radius=4, seed=k,
+                             max_episode_steps=10**9)) for k in range(batch)]
+for e in envs:
+    e.reset()
+rng = np.random.default_rng(0)
+acts = rng.integers(0, 5, (steps, batch, agents)).tolist()
+c0 = time.process_time()
+for t in range(steps):
+    for k, e in enumerate(envs):
+        e.step(acts[t][k])
+cpu = time.process_time() - c0
+print(json.dumps({"agent_steps_per_s": batch * agents * steps / cpu}))
+"""
+
+
+def bench_pogema(python: str, size: int, agents: int, batch: int, steps: int) -> dict:
+    """POGEMA's agent-steps per CPU second on one setting, in a child process of ``python``."""
+    out = subprocess.run([python, "-c", POGEMA, str(size), str(agents), str(batch), str(steps)], capture_output=True,
+                         text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})  # fmt: skip
+    if out.returncode != 0:
+        return {"error": (out.stderr.strip().splitlines() or ["failed"])[-1]}
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    return {"map_size": size, "agents": agents, "batch": batch, "steps": steps, **got}
+
+
 def ints(text: str) -> list[int]:
     return [int(v) for v in text.split(",") if v]
 
@@ -58,10 +99,22 @@ def main() -> None:
     ap.add_argument("--sizes", type=ints, default=[40, 80], help="comma-separated DHC map sizes (40, 80)")
     ap.add_argument("--agents", type=ints, default=[4, 16, 64], help="comma-separated robot counts")
     ap.add_argument("--batches", type=ints, default=[1, 64], help="comma-separated batch sizes")
+    ap.add_argument("--pogema", nargs="?", const=sys.executable, default=None, metavar="PYTHON",
+                    help="also time POGEMA at 40x40/64 (PYTHON: its environment; default this one)")  # fmt: skip
     args = ap.parse_args()
     rows = [bench(s, a, b, args.steps) for s in args.sizes for a in args.agents for b in args.batches]
+    pogema = None
+    if args.pogema:
+        batch = max(args.batches)
+        pogema = bench_pogema(args.pogema, 40, 64, batch, args.steps)
+        ours = bench(40, 64, batch, args.steps)
+        if "error" in pogema:
+            print(f"POGEMA comparison skipped: {pogema['error']}", file=sys.stderr)
+        else:
+            pogema["ours_agent_steps_per_s"] = ours["agent_steps_per_s"]
+            pogema["ratio"] = ours["agent_steps_per_s"] / pogema["agent_steps_per_s"]
     if args.json:
-        print(json.dumps(rows, indent=1))
+        print(json.dumps(rows if pogema is None else {"rows": rows, "pogema": pogema}, indent=1))
         return
     print("# per CPU second of this process (one core); wall-clock rate alongside")
     print(
@@ -71,6 +124,11 @@ def main() -> None:
         print(
             f"{r['map_size']:>4}^2 {r['agents']:>6} {r['batch']:>5} {r['agent_steps_per_s']:>14,.0f} "
             f"{r['env_steps_per_s']:>12,.0f} {r['wall_agent_steps_per_s']:>12,.0f} {r['reset_s']:>8.3f}"
+        )
+    if pogema and "error" not in pogema:
+        print(
+            f"POGEMA 40x40/64 batch {pogema['batch']}: {pogema['agent_steps_per_s']:,.0f} agent-steps/s (CPU); "
+            f"ours {pogema['ours_agent_steps_per_s']:,.0f} = {pogema['ratio']:.1f}x"
         )
 
 
