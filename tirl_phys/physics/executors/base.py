@@ -167,6 +167,7 @@ class Executor:
         self._watch[sc.body_geom] = True
         self._N = N
         self._xml: str | None = None
+        self._pose_at: float | None = None  # sim time of the cached pose (see _pose)
         wheel_joint = self.model.actuator_trnid[self._act, 0]  # [N, 2] the hinge each wheel servo drives
         self._wheel_qadr = self.model.jnt_qposadr[wheel_joint]  # [N, 2] wheel angles (the odometry's encoders)
         self._wheel_vadr = self.model.jnt_dofadr[wheel_joint]
@@ -215,6 +216,7 @@ class Executor:
         and the bar starts at the longest shortest path instead, growing past it when the run takes longer)."""
         mujoco.mj_resetData(self.model, self.data)
         mujoco.mj_forward(self.model, self.data)
+        self._pose_at = None  # the cached pose belongs to the previous run
         N = self._N
         self._yaw = np.zeros(N)  # nominal heading of each robot (the scene places them facing +x)
         self._failure = ""
@@ -253,9 +255,14 @@ class Executor:
 
     # ------------------------------------------------------------------ sensing
     def _pose(self) -> np.ndarray:
-        """Measured poses float[N, 3] (x, y, yaw)."""
-        q = self.data.qpos[self._qidx]  # [N, 7]
-        return np.concatenate([q[:, :2], yaw_from_quat(q[:, 3:7])[:, None]], axis=1)
+        """Measured poses float[N, 3] (x, y, yaw); computed once per physics step (the monitor, the controller,
+        the estimator and the record all read it), so callers must not write into it."""
+        t = self.data.time
+        if self._pose_at != t:
+            q = self.data.qpos[self._qidx]  # [N, 7]
+            self._pose_now = np.concatenate([q[:, :2], yaw_from_quat(q[:, 3:7])[:, None]], axis=1)
+            self._pose_at = t
+        return self._pose_now
 
     def _sensed(self) -> np.ndarray:
         """The poses the controller believes float[N, 3]: the estimator's, or the true ones without one."""
