@@ -17,12 +17,12 @@ SHIPPED = "tirl_phys._shipped"
 packages = find_packages(include=["tirl_phys", "tirl_phys.*"])
 package_dir = {}
 # data-only folders inside the package are packages of their own (setuptools would otherwise warn)
-packages += ["tirl_phys.benchmarks.data", "tirl_phys.train.configs"]
+packages += ["tirl_phys.benchmarks.data", "tirl_phys.train.configs", "tirl_phys.vda5050.schemas"]
 package_data = {
     "tirl_phys.benchmarks.data": ["*.npz", "*.json", "*.md"],
     "tirl_phys.evaluate": ["*.json"],
     "tirl_phys.train.configs": ["*.json"],
-    "tirl_phys.vda5050": ["schemas/*/*.schema", "schemas/LICENSE.txt"],  # VDA 5050 JSON schemas + their licence
+    "tirl_phys.vda5050.schemas": ["*/*.schema", "LICENSE.txt"],  # VDA 5050 JSON schemas + their licence
 }
 for folder in DATA_FOLDERS:
     for d in sorted(p for p in [ROOT / folder, *(ROOT / folder).rglob("*")] if p.is_dir()):
