@@ -92,3 +92,19 @@ def test_bench_script_runs_with_tiny_arguments(script, tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
     data = json.loads(target.read_text() if script in JSON_TO_FILE else out.stdout)
     assert check(data), out.stdout[-3000:]
+
+
+@pytest.mark.slow
+def test_bench_scale_baseline_compares_two_trees_in_one_run(tmp_path):
+    """--baseline REF: bench_physics and bench_grid on a worktree of REF and on this checkout, with ratios."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    args = ["--robots", "4", "--size", "24", "--steps", "1", "--baseline", "HEAD", "--physics-args",
+            "--robots 3 --steps 1", "--grid-args", "--sizes 40 --agents 4 --batches 1 --steps 3", "--json"]  # fmt: skip
+    out = subprocess.run([sys.executable, str(SCRIPTS / "bench_scale.py"), *args], capture_output=True, text=True,
+                         env=env, cwd=tmp_path)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    base = json.loads(out.stdout)["baseline"]
+    assert len(base["commit"]) == 40 and [r["robots"] for r in base["physics"]] == [3]
+    assert len(base["grid"]) == 1 and all(r["ratio"] > 0 for r in base["physics"] + base["grid"])
+    listed = subprocess.run(["git", "-C", str(REPO), "worktree", "list"], capture_output=True, text=True).stdout
+    assert "tirl_phys_baseline_" not in listed  # the worktree is removed again
