@@ -355,9 +355,12 @@ class GraphRun:
     def _period(self) -> None:
         """One control period: command this period's references, then its physics steps."""
         ex, cfg = self.ex, self.cfg
-        ref_now, vel_now = self._refs(0)
-        # with a safety layer the command is for the reference one nominal actuation delay ahead
-        ex._command(ref_now, vel_now, self._refs(0, self.layer.ahead()) if self.layer is not None else None)
+        if self.layer is None:
+            ref_now, vel_now = self._refs(0)
+            ex._command(ref_now, vel_now)
+        else:  # the command is for the reference one nominal actuation delay ahead (both in one pass)
+            ref_now, vel_now, ahead = self._refs_ahead(self.layer.ahead())
+            ex._command(ref_now, vel_now, ahead)
         for s in range(1, self.sub + 1):
             # the reference is only needed at the physics step that records a sample
             due = float(ex.data.time) + cfg.sim_dt >= ex._next_record - 1e-9
@@ -376,6 +379,20 @@ class GraphRun:
                 ref_now[i] = ref[j]
                 vel_now[i] = vel[j]
         return ref_now, vel_now
+
+    def _refs_ahead(self, ahead: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        """The references now and ``ahead[i]`` physics steps later, in one pass over the robots."""
+        ref_now, vel_now = self.hold.copy(), self.zero.copy()
+        ref_a, vel_a = self.hold.copy(), self.zero.copy()
+        for i in range(self.N):
+            if self.prof[i] is not None:
+                ref, vel, t0 = self.prof[i]
+                j = int(self.clock[i] - t0 + 1e-9)
+                last = len(ref) - 1
+                ref_now[i], vel_now[i] = ref[min(j, last)], vel[min(j, last)]
+                k = min(j + int(ahead[i]), last)
+                ref_a[i], vel_a[i] = ref[k], vel[k]
+        return ref_now, vel_now, (ref_a, vel_a)
 
     def _plan_step(self) -> None:
         """Plan mode: the trace's step is the lowest plan step any robot has still to start."""
