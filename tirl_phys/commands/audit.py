@@ -10,6 +10,15 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..atomic import write_text_atomic
+from ..errors import InputError
+from ..physics.audit import audit
+from ..physics.executors import grid_reference
+from ..physics.margins import Thresholds
+from ..physics.trace import PhysicsTrace
+from ..plan import Plan
+from ._options import load_policy
+
 NAME = "audit"
 HELP = "re-audit a saved physics run (DIR from 'tirl-phys simulate'); exit 0 only when goals reached and CLEAN"
 
@@ -25,14 +34,6 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ..atomic import write_text_atomic
-    from ..errors import InputError
-    from ..physics.audit import audit
-    from ..physics.executors import grid_reference
-    from ..physics.trace import PhysicsTrace
-    from ..plan import Plan
-    from ._options import load_policy
-
     d = Path(args.dir)
     if not d.is_dir():
         raise InputError(f"{d}: no such run folder")
@@ -49,7 +50,6 @@ def run(args) -> int:
         reference = Plan.load(d / "reference.json")
     else:
         reference = None
-    from ..physics.margins import Thresholds
 
     result = audit(trace, reference, Thresholds.load(args.thresholds))
     if args.json:

@@ -16,9 +16,12 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import InputError
+from ..experts import solve_detailed
 from ..experts.solver import solver_choices
+from ..physics.run import run_physics, sha256_file, summary
 from ..policy_loader import load_policy
 from ..resources import REAL3_SCENARIO, SHIPPED_POLICY
+from ..scenario import Scenario
 from ..shield import shielded
 from ._options import add_fleet_options, add_shield_options, add_video_options, fleet_options, shield_of, video_options
 
@@ -64,9 +67,6 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ..physics.run import run_physics, sha256_file, summary
-    from ..scenario import Scenario
-
     size, speed = video_options(args)
     if args.max_steps is not None and args.max_steps < 0:
         raise InputError("--max-steps must be >= 0")
@@ -75,8 +75,6 @@ def run(args) -> int:
     policy = plan = None
     shield, order = shield_of(args)
     if args.solver:
-        from ..experts import solve_detailed
-
         res = solve_detailed(scenario, args.solver)
         if res.plan is None:
             raise InputError(f"{args.solver} found no plan for {scenario.name} ({res.status}: {res.reason})")

@@ -12,7 +12,13 @@ from __future__ import annotations
 import sys
 
 from ..benchmarks.specs import SCENARIO_HELP, resolve_scenario
+from ..errors import InputError
+from ..experts import solve_detailed
 from ..experts.solver import EXECUTOR_ALIASES, PLANNERS, solver_choices
+from ..physics.executors import REGISTRY, ExecutorConfig, OrcaConfig
+from ..physics.run import RECORDING, VIDEO, run_physics
+from ..plan import Plan
+from ..scenario import Scenario
 from ._options import (
     add_fleet_options,
     add_shield_options,
@@ -81,12 +87,6 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ..errors import InputError
-    from ..physics.executors import REGISTRY, ExecutorConfig, OrcaConfig
-    from ..physics.run import RECORDING, VIDEO, run_physics
-    from ..plan import Plan
-    from ..scenario import Scenario
-
     size, speed = video_options(args)
     sc = resolve_scenario(args.scenario)
     if args.cell_size is not None:
@@ -124,8 +124,6 @@ def run(args) -> int:
     elif args.plan:
         plan, source = Plan.load(args.plan), args.plan
     elif args.solver:
-        from ..experts import solve_detailed
-
         res = solve_detailed(sc, args.solver, time_limit=args.time_limit)
         if res.plan is None:
             print(f"tirl-phys simulate: {args.solver} found no plan ({res.status}: {res.reason})", file=sys.stderr)

@@ -21,7 +21,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..experts.solver import solver_choices
+from ..errors import InputError
+from ..evaluate.suites import load_suite, parse_ints
+from ..experts.solver import EXECUTOR_ALIASES, solver_choices
+from ..physics import gl
+from ..physics.campaign import assemble, report_campaign, run_campaign, summary_lines
+from ..physics.executors import DEFAULT_EXECUTOR, help_text, parse_executors
+from ..physics.fleet import resolve
+from ..physics.margins import Thresholds
+from ..plan import Plan
+from ..scenario import Scenario
+from ._options import add_ray_option
+from ._safety import add_safety_options, obstacle_spec
 
 NAME = "validate"
 HELP = "Monte-Carlo validation on an uncertain fleet: N runs over fleet seeds per executor; report, plots, worst run"
@@ -34,9 +45,6 @@ MAX_RUNS = 100_000  # --runs per case and executor (1e5 runs of ~1 s each is alr
 
 
 def add_arguments(p) -> None:
-    from ._options import add_ray_option
-    from ._safety import add_safety_options
-
     p.add_argument("scenario", nargs="?", help="scenario file (.json, .scen, benchmark .npz#K); or --suite")
     p.add_argument("--suite", nargs="+", default=None, metavar="SUITE", help="dhc | movingai DIR | random:S:A:D:SEED")
     p.add_argument("--sizes", default=None, help="suite: map sides to keep, e.g. 40")
@@ -55,8 +63,6 @@ def add_arguments(p) -> None:
         help="fleet model: ideal, realistic, harsh or a JSON file (default realistic: a Monte-Carlo campaign over "
         "ideal robots would repeat one run; simulate and reproduce default to ideal)",
     )
-    from ..physics.executors import DEFAULT_EXECUTOR, help_text
-
     p.add_argument(
         "--executor",
         default=DEFAULT_EXECUTOR,
@@ -88,16 +94,6 @@ def add_arguments(p) -> None:
 
 def build(args):
     """Parse and check everything (no file written): -> (jobs, config)."""
-    from ..errors import InputError
-    from ..experts.solver import EXECUTOR_ALIASES
-    from ..physics.campaign import assemble
-    from ..physics.executors import parse_executors
-    from ..physics.fleet import resolve
-    from ..physics.margins import Thresholds
-    from ..plan import Plan
-    from ..scenario import Scenario
-    from ._safety import obstacle_spec
-
     executors = parse_executors(args.executor)
     solver = args.solver
     if solver in EXECUTOR_ALIASES:  # --solver orca is --executor orca: it finds its own paths, no plan
@@ -114,8 +110,6 @@ def build(args):
     if (args.scenario is None) == (args.suite is None):
         raise InputError("give a SCENARIO file or --suite, not both and not neither")
     if args.suite is not None:
-        from ..evaluate.suites import load_suite, parse_ints
-
         if args.plan:
             raise InputError("--plan executes one saved plan: give its SCENARIO, not --suite")
         suite = load_suite(
@@ -151,14 +145,10 @@ def build(args):
 
 
 def run(args) -> int:
-    from ..physics.campaign import report_campaign, run_campaign, summary_lines
-
     jobs, config = build(args)
     out = Path(args.out)
     progress = not args.no_progress
     if not args.no_video:
-        from ..physics import gl
-
         gl.require()  # before an hour of runs, not after
     records = run_campaign(
         jobs, out, config, workers=args.workers, ray_address=args.ray, resume=args.resume, progress=progress

@@ -54,6 +54,7 @@ from ..identity import stamp
 from ..plan import Plan
 from ..rules import MOVES
 from ..validate import conflicts, rule_replay
+from .agv import AgvParams
 from .footprint import min_clearance
 from .margins import VERDICTS, Thresholds, check, describe
 from .trace import PhysicsTrace
@@ -476,8 +477,6 @@ def _footprint(trace: PhysicsTrace) -> tuple[float, float]:
     fp = trace.info.get("agv_footprint")
     if fp is not None:
         return float(fp[0]), float(fp[1])
-    from .agv import AgvParams
-
     xml = trace.info.get("agv")
     agv = AgvParams(xml) if xml and Path(xml).is_file() else AgvParams()
     return agv.half_length, agv.half_width

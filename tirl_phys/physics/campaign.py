@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from ..atomic import atomic_path, write_text_atomic
 from ..cluster import local_map, ray_map
@@ -31,10 +32,12 @@ from ..errors import InputError
 from ..plan import Plan
 from ..policy_loader import cached_policy as _open_cached
 from ..scenario import Scenario
+from .audit import audit
 from .executors import REGISTRY, make_executor
 from .executors.base import check_plan
 from .fleet import PRESETS, FleetSpec, run_faults
 from .margins import VERDICTS, Thresholds, limits_text
+from .run import RECORDING, VIDEO, finish_run
 from .safety import attach as attach_safety
 from .safety import default_mode as default_safety
 from .safety import safety_columns
@@ -203,8 +206,6 @@ def assemble(
 def run_job(job: Job) -> dict:
     """The record of one run (see the module docstring); deterministic apart from cpu_s / wall_s."""
     t0, c0 = time.perf_counter(), time.process_time()
-    from .audit import audit
-
     _, trace, reference = execute(job)
     r = audit(trace, reference, job.thresholds).to_dict()
     broken = [t["name"] for t in r["thresholds"] if not t["ok"]]
@@ -285,8 +286,6 @@ def run_campaign(
     todo = [j for j in jobs if j.key not in done]
     bar = None
     if progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="run", desc="validate", smoothing=0.1)
     with open(runs, "a") as f:
 
@@ -452,6 +451,7 @@ def report_markdown(config: dict, summary: dict, worst: dict | None) -> str:
 
 
 def plot(records: list[dict], out: Path, thresholds: Thresholds) -> list[Path]:
+    # lazy: matplotlib (a second or more to import) only when a campaign's report is written
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -589,8 +589,6 @@ def summary_lines(report: dict) -> list[str]:
 def keep_worst(job: Job, out: Path, progress: bool = False, video: bool = True) -> dict:
     """Re-run ``job`` (deterministic) and write its run folder: trace, audit, video (contacts and margin
     violations marked where and when they happen) and .rrd (the same events logged)."""
-    from .run import RECORDING, VIDEO, finish_run
-
     ex, trace, reference = execute(job)
     run = finish_run(
         ex,

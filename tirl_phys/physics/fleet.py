@@ -39,6 +39,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..json_config import check_keys, read_json
+from . import consts
 
 LOCALISATIONS = ("truth", "odometry", "gaussian")
 _RANGES = ("limit_scale", "motor_scale", "latency", "friction", "start_skew", "pause_duration")
@@ -450,7 +451,7 @@ def apply_fleet(model, scene, fleet: Fleet) -> None:
     Friction: MuJoCo uses max(geom1, geom2) per coefficient, so the floor goes to 0 and each robot's wheel
     spheres carry the pair's sliding friction (torsional and rolling keep the wheel's values).
     """
-    import mujoco
+    import mujoco  # lazy: fleet specs are read by commands that never simulate (eval, train)
 
     for i in range(fleet.num_robots):
         k = float(fleet.motor_scale[i])
@@ -460,8 +461,6 @@ def apply_fleet(model, scene, fleet: Fleet) -> None:
             model.actuator_forcerange[act] *= k
     if fleet.friction is not None:
         model.geom_friction[scene.floor_geom] = 0.0
-        from . import consts
-
         for i, name in enumerate(scene.robot_names):
             mu = fleet.friction[i]
             for g in consts.WHEEL_GEOMS:

@@ -68,7 +68,7 @@ class Orca:
     """
 
     def __init__(self, num_agents: int, params: OrcaParams, obstacles=()) -> None:
-        import pyrvo
+        import pyrvo  # lazy: the RVO2 binding, needed by ORCA runs only
 
         self.params = params
         self.num_agents = int(num_agents)

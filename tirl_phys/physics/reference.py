@@ -6,11 +6,21 @@ compares (:meth:`Reference.compare`).
 
 from __future__ import annotations
 
+import io
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import mujoco
+import numpy as np
+
+from .. import __version__
+from ..atomic import write_text_atomic
 from ..errors import InputError
+from ..plan import Plan
 from ..resources import REAL3_DIR, data_root
+from .control import wrap_angle
+from .executors import ExecutorConfig
 from .run import PhysicsRun, sha256_file
 
 REFERENCE_DIR = REAL3_DIR  # the recorded reproduction (tirl_phys.resources)
@@ -40,13 +50,6 @@ class Reference:
         return cls(trace.plan, trace.time, trace.step, trace.pose, meta)
 
     def save(self, directory: str | Path) -> None:
-        import io
-        import json
-
-        import numpy as np
-
-        from ..atomic import write_text_atomic
-
         d = Path(directory)
         self.plan.save(d / "plan.json")
         N = self.pose.shape[1]
@@ -63,12 +66,6 @@ class Reference:
 
     @classmethod
     def load(cls, directory: str | Path) -> Reference:
-        import json
-
-        import numpy as np
-
-        from ..plan import Plan
-
         d = Path(directory)
         for name in ("meta.json", "plan.json", "poses.csv"):
             if not (d / name).is_file():
@@ -85,10 +82,6 @@ class Reference:
 
     def compare(self, trace) -> list[str]:
         """Differences between a fresh run and this reference, one line each (empty: it reproduces)."""
-        import numpy as np
-
-        from .control import wrap_angle
-
         problems = []
         a, b = self.plan, trace.plan
         if a.positions.shape != b.positions.shape or not np.array_equal(a.positions, b.positions):
@@ -117,12 +110,6 @@ def reference_meta(
     rep: PhysicsRun, *, mode: str, seed: int, policy: str | None = None, solver: str | None = None
 ) -> dict:
     """meta.json for a reproduction recorded as the reference (policy: path relative to the checkout)."""
-    import mujoco
-    import numpy as np
-
-    from .. import __version__
-    from .executors import ExecutorConfig
-
     tr, r = rep.trace, rep.audit.to_dict()
     meta = {
         "format": REFERENCE_FORMAT,

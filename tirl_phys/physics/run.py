@@ -27,6 +27,7 @@ import numpy as np
 from ..frames import cell_to_world
 from ..plan import Plan
 from ..scenario import Scenario
+from . import gl
 from .audit import Audit, audit, write_run
 from .executors import DEFAULT_EXECUTOR, ExecutorConfig, grid_reference, make_executor  # noqa: F401  (grid_reference: old path)
 from .margins import Thresholds
@@ -112,8 +113,6 @@ def run_physics(
     :class:`~.obstacles.ObstacleSpec` of unplanned obstacles (sampled with the fleet's seed).
     """
     if video:
-        from . import gl
-
         gl.require()  # fail before minutes of simulation, not after
     t0, c0 = time.perf_counter(), time.process_time()
     ex = make_executor(executor, scenario, config, fleet=fleet, settings=settings, deadlock_time=deadlock_time)
@@ -175,7 +174,7 @@ def finish_run(
     timings["audit_s"] = time.perf_counter() - t
     rendered = None
     if video:
-        from .render import render_video
+        from .render import render_video  # lazy: the offscreen renderer (OpenGL) only when a video is asked for
 
         width, height = size
         t, c = time.perf_counter(), time.process_time()
@@ -193,7 +192,7 @@ def finish_run(
         timings["video_cpu_s"] = time.process_time() - c
     recording = None
     if rerun:
-        from ..viz.rerun_log import record
+        from ..viz.rerun_log import record  # lazy: rerun-sdk only when a recording is asked for
 
         agv = executor.agv
         footprint = (2 * agv.half_length, 2 * agv.half_width, agv.height)
