@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+import json
 import math
 from types import SimpleNamespace
 
@@ -285,3 +287,13 @@ def test_cli_refuses_safety_on_lockstep_and_a_bad_obstacles_file(capsys, tmp_pat
     code, _, err = run_cli(capsys, "simulate", scenario_file, "--solver", "odrmstar", "--obstacles", bad,
                            "--out", tmp_path / "b", "--no-progress")  # fmt: skip
     assert code == 2 and "drops[0].kind" in err
+
+
+def test_bench_safety_smoke(capsys, monkeypatch):
+    spec = importlib.util.spec_from_file_location("bench_safety", "scripts/bench_safety.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    monkeypatch.setattr("sys.argv", ["bench_safety", "--robots", "3", "--steps", "1", "--json"])
+    mod.main()
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert rows[0]["robots"] == 3 and rows[0]["rtf_on"] > 0 and rows[0]["rtf_off"] > 0
