@@ -34,9 +34,11 @@ def test_near_pairs_holds_every_pair_closer_than_the_bucket(seed):
     assert np.all(np.abs(b[i] - b[j]).max(1) <= 1)
 
 
+@pytest.mark.parametrize("upto", [0, 64])  # the hash (every fleet hashed) and the all-pairs list
 @pytest.mark.parametrize("spread", [0.4, 1.0, 3.0, 12.0])
-def test_sampled_clearance_is_the_all_pairs_minimum(spread):
+def test_sampled_clearance_is_the_all_pairs_minimum(spread, upto, monkeypatch):
     """exact=True (a sample) gives min_clearance's value and pair, crowded or far apart (the hash widens)."""
+    monkeypatch.setattr("tirl_phys.physics.monitor.ALL_PAIRS_UPTO", upto)
     rng = np.random.default_rng(int(spread * 10))
     n = 40
     sc = _scenario(30, n)
@@ -49,8 +51,10 @@ def test_sampled_clearance_is_the_all_pairs_minimum(spread):
         assert (got["clearance"], got["pair"]) == want
 
 
-def test_exact_band_between_samples():
+@pytest.mark.parametrize("upto", [0, 64])
+def test_exact_band_between_samples(upto, monkeypatch):
     """Between samples a pair inside the exact band is measured at once; one outside it is not recorded."""
+    monkeypatch.setattr("tirl_phys.physics.monitor.ALL_PAIRS_UPTO", upto)
     sc = _scenario(30, 3)
     mon = Monitor(sc, HL, HW, 0.04, 0.16)
     far = np.array([[1.0, 1.0, 0.0], [5.0, 1.0, 0.0], [9.0, 1.0, 0.0]])

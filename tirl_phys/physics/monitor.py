@@ -10,13 +10,13 @@ disjoint convex polygons), computed exactly at every physics step whenever a pai
 ``EXACT_BELOW`` and at every sample otherwise; obstacles (and the border wall) are the obstacle cells and the
 cells outside the map within one cell of a robot.
 
-Everything is numpy over all robots, linear in their number: robot pairs come from a uniform hash of the
-robot centres into buckets of side ``h`` (the cell size, at least twice the circumradius plus twice
-``EXACT_BELOW``): only robots in the same or neighbouring buckets can be closer than ``h``, and every other
-pair is at least ``h - 2 R`` apart, above the exact band.  A sample (``exact``) whose nearest hashed pair is
-not provably the nearest of all doubles the bucket side until it is, so the recorded minimum is the
-all-pairs minimum (same pair, same value) as before; obstacles come from the map's own cells (the 3 x 3
-block around each robot).
+Everything is numpy over all robots, linear in their number: beyond ``ALL_PAIRS_UPTO`` robots (below it the
+all-pairs triangle is cheaper) robot pairs come from a uniform hash of the robot centres into buckets of side
+``h`` (the cell size, at least twice the circumradius plus twice ``EXACT_BELOW``): only robots in the same or
+neighbouring buckets can be closer than ``h``, and every other pair is at least ``h - 2 R`` apart, above the
+exact band.  A sample (``exact``) whose nearest hashed pair is not provably the nearest of all doubles the
+bucket side until it is, so the recorded minimum is the all-pairs minimum (same pair, same value) as before;
+obstacles come from the map's own cells (the 3 x 3 block around each robot).
 """
 
 from __future__ import annotations
@@ -29,6 +29,8 @@ from .footprint import box_distance
 
 #: pairs that could be closer than this (m) are measured exactly at every physics step
 EXACT_BELOW = 0.05
+#: fleets up to this size list every robot pair (2,016 pairs at 64); larger ones hash (O(N))
+ALL_PAIRS_UPTO = 64
 _SX = np.array([1.0, -1.0, -1.0, 1.0])
 _SY = np.array([1.0, 1.0, -1.0, -1.0])
 _NEIGHBOURS = np.array([(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)])  # [9, 2] (own cell too: a crash)
@@ -99,6 +101,7 @@ class Monitor:
         # bucket side of the pair hash: a cell (robots on distinct cells rarely share a bucket), and wide enough
         # that every pair outside the hash is above the exact band
         self._h = max(c, 2 * self._R + 2 * EXACT_BELOW)
+        self._triu = None  # np.triu_indices of the all-pairs list (small fleets)
         # the farthest a robot can move in one physics step (twice its top speed: margin for a knock); a lower
         # bound computed now stays a bound for the next k steps after subtracting k of these per robot
         self._travel = float(step_travel)
@@ -150,7 +153,17 @@ class Monitor:
             self._skip_obstacles -= 1
 
     def _near(self, pose: np.ndarray, h: float):
-        """Hashed pairs (i, j), their squared centre distances and a lower bound on every pair's clearance (m)."""
+        """Hashed pairs (i, j), their squared centre distances and a lower bound on every pair's clearance (m).
+
+        Up to ``ALL_PAIRS_UPTO`` robots every pair is listed (fewer numpy calls than the hash, and the bound is
+        the true nearest distance, so the skip between checks is as long as it can be)."""
+        N = len(pose)
+        if N <= ALL_PAIRS_UPTO:
+            if self._triu is None or len(self._triu[0]) != N * (N - 1) // 2:
+                self._triu = np.triu_indices(N, 1)
+            i, j = self._triu
+            d2 = (pose[i, 0] - pose[j, 0]) ** 2 + (pose[i, 1] - pose[j, 1]) ** 2
+            return i, j, d2, math.sqrt(d2.min()) - 2 * self._R
         i, j = near_pairs(pose[:, :2], h)
         d2 = (pose[i, 0] - pose[j, 0]) ** 2 + (pose[i, 1] - pose[j, 1]) ** 2  # [P]
         nearest = min(math.sqrt(d2.min()), h) if len(i) else h  # pairs outside the hash are >= h apart
