@@ -48,7 +48,8 @@ def side_for(robots: int) -> int:
     return SIDES.get(robots, max(24, int(round((robots * 12) ** 0.5))))
 
 
-def row(robots: int, size: int, steps: int, seed: int, time_limit: float, sleep: bool = False) -> dict:
+def row(robots: int, size: int, steps: int, seed: int, time_limit: float, sleep: bool = False,
+        planner: str = "lacam") -> dict:  # fmt: skip
     """One measured row, in this process (the parent runs each row in a child process)."""
     import numpy as np
 
@@ -62,10 +63,10 @@ def row(robots: int, size: int, steps: int, seed: int, time_limit: float, sleep:
     spec = f"warehouse:{size}:{robots}:{seed}"
     sc = resolve_scenario(spec)
     c0 = time.process_time()
-    res = solve_detailed(sc, "lacam", time_limit=time_limit, clock="cpu", seed=seed)
+    res = solve_detailed(sc, planner, time_limit=time_limit, clock="cpu", seed=seed)
     plan_cpu = time.process_time() - c0
     if res.plan is None:
-        return {"robots": robots, "scenario": spec, "error": f"LaCAM: {res.status} after {plan_cpu:.1f} s"}
+        return {"robots": robots, "scenario": spec, "error": f"{planner}: {res.status} after {plan_cpu:.1f} s CPU"}
     full = res.plan
     driven = Plan(np.asarray(full.positions)[: steps + 1], solver=full.solver)
     fleet = preset("realistic").sample(robots, seed)
@@ -99,13 +100,16 @@ def row(robots: int, size: int, steps: int, seed: int, time_limit: float, sleep:
         "audit": result.grade,
         "target_rtf": TARGETS.get(robots),
         "sleep": sleep,
+        "planner": planner,
     }
 
 
-def run_row(robots: int, size: int, steps: int, seed: int, time_limit: float, sleep: bool = False) -> dict:
+def run_row(robots: int, size: int, steps: int, seed: int, time_limit: float, sleep: bool = False,
+            planner: str = "lacam") -> dict:  # fmt: skip
     """``row`` in a fresh Python process: its peak memory is that row's alone."""
     cmd = [sys.executable, __file__, "--row", str(robots), "--size", str(size), "--steps", str(steps),
-           "--seed", str(seed), "--time-limit", str(time_limit)] + (["--sleep"] if sleep else [])  # fmt: skip
+           "--seed", str(seed), "--time-limit", str(time_limit), "--planner", planner]  # fmt: skip
+    cmd += ["--sleep"] if sleep else []
     out = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
     if out.returncode != 0:
         return {"robots": robots, "error": out.stderr.strip().splitlines()[-1] if out.stderr.strip() else "failed"}
@@ -170,6 +174,7 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=12, help="decision steps of the plan driven per row (default 12)")
     ap.add_argument("--seed", type=int, default=0, help="scenario seed, fleet sample and LaCAM tie-breaks")
     ap.add_argument("--time-limit", type=float, default=300.0, help="LaCAM's CPU-time limit per row (s)")
+    ap.add_argument("--planner", default="lacam", help="planner of the driven plan (default lacam; e.g. pibt)")
     ap.add_argument("--sleep", action="store_true", help="robots standing still sleep in MuJoCo (ExecutorConfig.sleep)")
     ap.add_argument("--baseline", default=None, metavar="GIT_REF", help="also compare bench_physics/bench_grid")
     ap.add_argument("--physics-args", default="", help="arguments for bench_physics under --baseline")
@@ -178,10 +183,11 @@ def main() -> int:
     args = ap.parse_args()
     if args.row is not None:
         size = args.size or side_for(args.row)
-        print(json.dumps(row(args.row, size, args.steps, args.seed, args.time_limit, args.sleep)))
+        print(json.dumps(row(args.row, size, args.steps, args.seed, args.time_limit, args.sleep, args.planner)))
         return 0
     rows = [
-        run_row(n, args.size or side_for(n), args.steps, args.seed, args.time_limit, args.sleep) for n in args.robots
+        run_row(n, args.size or side_for(n), args.steps, args.seed, args.time_limit, args.sleep, args.planner)
+        for n in args.robots
     ]
     res: dict = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, one thread per process",
@@ -193,7 +199,8 @@ def main() -> int:
         print(json.dumps(res, indent=1))
         return 0
     asleep = ", robots at rest asleep" if args.sleep else ""
-    print(f"# {res['machine']}; adg executor, realistic fleet{asleep}, per-step monitor, audit; CPU time")
+    print(f"# {res['machine']}; {args.planner} plan, adg executor, realistic fleet{asleep}, per-step monitor, audit; "
+          "CPU time")  # fmt: skip
     print(f"{'robots':>6} {'map':>8} {'steps':>5} {'sim s':>7} {'build s':>7} {'cpu s':>7} {'RTF':>7} {'target':>6} "
           f"{'peak MB':>8} {'plan s':>7} {'contacts':>8} {'audit':>9}")  # fmt: skip
     for r in rows:
