@@ -79,12 +79,18 @@ def min_duration(distance: float, limits: Limits) -> float:
     return _min_duration(abs(float(distance)), limits)
 
 
-@lru_cache(maxsize=256)
+# Cache sizes: a realistic fleet gives every robot its own scaled limits, so a fleet of N robots asks for
+# about 4 N distinct profiles (cell moves, merged runs, turns); 256 entries thrashed at 256 robots (739
+# ruckig samplings of ~300 points each, 7% of a run).  A profile of a few hundred samples is ~10 kB.
+PROFILE_CACHE = 8192
+
+
+@lru_cache(maxsize=PROFILE_CACHE)
 def _min_duration(distance: float, limits: Limits) -> float:
     return float(ruckig_trajectory(distance, limits).duration)
 
 
-@lru_cache(maxsize=256)
+@lru_cache(maxsize=PROFILE_CACHE)
 def profile(distance: float, limits: Limits, duration: float, dt: float) -> Profile:
     """``distance`` covered in exactly ``duration`` (>= the minimum), sampled every ``dt`` (cached)."""
     J = int(np.ceil(duration / dt - 1e-9)) + 1
