@@ -412,9 +412,9 @@ def _render_dots(trace, rows, writer, width, height, times, steps, total, marker
         live = _live_markers(markers, float(times[k]))
         for m in live:
             mx, my = view.px(np.asarray(m["position"][:2]))
-            r = max(6.0, 0.9 * sc.cell_size * view.scale)
+            r = max(10.0, 0.9 * sc.cell_size * view.scale)  # visible among a thousand dots
             colour = (230, 20, 20) if m["kind"] == "contact" else (255, 150, 0)
-            draw.ellipse((mx - r, my - r, mx + r, my + r), outline=colour, width=2)
+            draw.ellipse((mx - r, my - r, mx + r, my + r), outline=colour, width=3)
         caption = caption_text(int(steps[k]), total, float(times[k]), None if plan_steps is None else plan_steps[f])
         if live:
             caption += "   " + live[0]["label"] + (f" (+{len(live) - 1})" if len(live) > 1 else "")
