@@ -311,3 +311,32 @@ def test_bench_lifelong_smoke(tmp_path):
     rows = json.loads(out.read_text())
     assert [(r["row"], r["solver"]) for r in rows] == [("lorr", "pibt"), ("pogema", "pibt"), ("pogema", "lacam:4:2")]
     assert all(r["bounces"] == 0 for r in rows)
+
+
+def test_task_times_follow_the_robots_along_their_moves():
+    """A task counts when its robot reaches its last errand cell, at the trace time it got there."""
+    from types import SimpleNamespace
+
+    from tirl_phys.frames import cell_to_world
+    from tirl_phys.lifelong.physical import lifelong_plan, move_times, nominal_step_s, steps_for_hours, task_times
+
+    p = load_problem("pogema-lifelong:8:2:0:0.0")
+    r = run_lifelong(p, make_solver("pibt"), 12, record=True)
+    sc, plan = lifelong_plan(r)
+    assert np.array_equal(plan.positions, r.history)
+    # a fake trace: each robot jumps to its next cell every 1 s (sampled at 4 Hz)
+    T = plan.horizon
+    t = np.arange(4 * (T + 1)) / 4.0
+    pose = np.zeros((len(t), 2, 3))
+    for k, tk in enumerate(t):
+        pose[k, :, :2] = cell_to_world(plan.positions[int(tk)], sc.shape, sc.cell_size)
+    trace = SimpleNamespace(time=t, pose=pose, scenario=sc)
+    moves = move_times(trace, plan, sc.cell_size)
+    for i in range(2):
+        steps = np.flatnonzero(np.any(plan.positions[1:, i] != plan.positions[:-1, i], axis=-1)) + 1
+        assert moves[i].tolist() == steps.astype(float).tolist()  # reached at the step it moved in
+    done = task_times(r, plan, moves)
+    assert len(done) == r.tasks_finished
+    for when, i, _tid, cell in done:
+        assert tuple(plan.positions[int(when), i]) == cell
+    assert steps_for_hours(1.0, 0.5) == int(np.ceil(3600 / nominal_step_s(0.5)))
