@@ -39,6 +39,8 @@ def _snapshot_points(run: Path, milestones: list[float]) -> list[tuple[int, Path
     out = []
     for m in milestones:
         target = m * 1e6
+        if target <= 0:
+            continue
         best = min(snaps, key=lambda s: abs(s[0] - target), default=None)
         if best is not None and abs(best[0] - target) <= 0.2 * target and best not in out:
             out.append(best)
@@ -123,7 +125,9 @@ def main(argv=None) -> int:
     from tirl_phys.policy import load
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--curve", action="append", default=[], help="LABEL=RUN_DIR (repeatable)")
+    ap.add_argument(
+        "--curve", action="append", default=[], help="LABEL=RUN_DIR[+N] (repeatable; +N: samples its init had seen)"
+    )
     ap.add_argument("--reference", action="append", default=[], help="NAME=POLICY.pt: a horizontal line")
     ap.add_argument("--milestones", default="0.125,0.25,0.5,1,2,4,8,16", help="millions of samples seen")
     ap.add_argument("--settings", default="40/32,40/64,80/64", help="SIDE/AGENTS,...")
@@ -158,8 +162,11 @@ def main(argv=None) -> int:
     todo = []
     for spec in args.curve:
         label, run = spec.split("=", 1)
-        for samples, path, update in _snapshot_points(Path(run), milestones):
-            todo.append((label, samples, path, update))
+        # RUN+N: the run started from weights that had seen N samples already (init_from), so they count
+        run, _, offset = run.partition("+")
+        off = int(float(offset)) if offset else 0
+        for samples, path, update in _snapshot_points(Path(run), [m - off / 1e6 for m in milestones]):
+            todo.append((label, samples + off, path, update))
     points, references = [], []
     t0 = time.process_time()
     bar = tqdm(total=len(todo) + len(args.reference), desc="scaling points", unit="policy")

@@ -78,11 +78,12 @@ def main(argv=None) -> int:
     rows = []
     for path in args.policies:
         pol = load(path)
-        channels = pol.net.in_channels  # 7: tirl_p also sees who outranks it
+        channels = pol.net.in_channels  # 7: tirl_p also sees who outranks it; 14: tirl_m's motion and cost-to-go
         samples, is_yield, off = yield_states(demos, pol.border, channels)
         field = ds.unpack_fields(samples.field, channels)
-        rank = field[:, 6] if channels > 6 else None
-        obs = Observation(field[:, :6], ds.onehot(samples.prev), samples.position.astype(np.int64), rank)
+        rank = field[:, 6] if channels == 7 else None
+        motion, ctg = (field[:, 6:10], field[:, 10:14]) if channels == 14 else (None, None)
+        obs = Observation(field[:, :6], ds.onehot(samples.prev), samples.position.astype(np.int64), rank, motion, ctg)
         am = np.argmax(pol.q_values(obs), axis=-1)
         lab = samples.label
         rows.append(
