@@ -26,7 +26,7 @@ def add_safety_options(p, obstacles: bool = True) -> None:
 
 def safety_mode(args, executor: str) -> str:
     """The mode ``--safety`` asks for, with its default resolved for ``executor``."""
-    from ..physics.safety import default_mode
+    from ..physics.safety import default_mode  # lazy: the safety layer imports MuJoCo, validate runs without it
 
     return args.safety if getattr(args, "safety", None) else default_mode(executor)
 
@@ -36,6 +36,6 @@ def obstacle_spec(args):
     path = getattr(args, "obstacles", None)
     if not path:
         return None
-    from ..physics.obstacles import ObstacleSpec
+    from ..physics.obstacles import ObstacleSpec  # lazy: imports MuJoCo, only needed with --obstacles
 
     return ObstacleSpec.load(path)

@@ -14,8 +14,23 @@ from __future__ import annotations
 
 import json
 import sys
+import threading
 from pathlib import Path
 
+from tqdm import tqdm
+
+from ..atomic import write_text_atomic
+from ..errors import InputError
+from ..experts.solver import solve_detailed, solver_choices
+from ..physics.consts import ROBOT_PREFIX
+from ..plan import Plan
+from ..scenario import Scenario
+from ..vda5050.broker import LocalBroker, parse_broker
+from ..vda5050.master import Dispatcher
+from ..vda5050.orders import OrderBook
+from ..vda5050.service import run_twin
+from ..vda5050.transport import TrafficLog
+from ._options import video_options
 from .twin import add_twin_options, executor_config, fleet_of, twin_config
 
 NAME = "dispatch"
@@ -23,8 +38,6 @@ HELP = "send a grid plan (--solver or --plan) to VDA 5050 vehicles as orders wit
 
 
 def add_arguments(p) -> None:
-    from ..experts.solver import solver_choices
-
     p.add_argument("scenario", help="scenario file (.json, .scen, benchmark .npz#K)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--solver", choices=solver_choices(), help="planner whose plan is dispatched")
@@ -43,18 +56,6 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    import threading
-
-    from ..errors import InputError
-    from ..physics.consts import ROBOT_PREFIX
-    from ..plan import Plan
-    from ..scenario import Scenario
-    from ..vda5050.broker import LocalBroker, parse_broker
-    from ..vda5050.master import Dispatcher
-    from ..vda5050.orders import OrderBook
-    from ..vda5050.transport import TrafficLog
-    from ._options import video_options
-
     size, speed = video_options(args)
     sc = Scenario.load(args.scenario)
     address = parse_broker(args.broker)
@@ -65,8 +66,6 @@ def run(args) -> int:
         if plan.num_agents != sc.num_agents or not (plan.positions[0] == sc.starts).all():
             raise InputError(f"--plan {args.plan}: its first cells are not {sc.name}'s {sc.num_agents} starts")
     else:
-        from ..experts.solver import solve_detailed
-
         res = solve_detailed(sc, args.solver, time_limit=args.time_limit)
         if res.plan is None:
             print(f"tirl-phys dispatch: {args.solver} found no plan ({res.status}: {res.reason})", file=sys.stderr)
@@ -86,8 +85,6 @@ def run(args) -> int:
             ready, stop = threading.Event(), threading.Event()
 
             def serve():
-                from ..vda5050.service import run_twin
-
                 try:
                     twin_box["run"] = run_twin(sc, out / "twin", address, twin_config(args, exit_when_idle=None),
                                                config=executor_config(args),
@@ -106,8 +103,6 @@ def run(args) -> int:
                 raise twin_box["error"]
         bar = None
         if not args.no_progress:
-            from tqdm import tqdm
-
             bar = tqdm(total=int(sum(len(m) for m in book.graph.moves)), unit="node", desc="dispatch", leave=False)
 
         def progress(b):
@@ -134,8 +129,6 @@ def run(args) -> int:
     elif "error" in twin_box:
         raise twin_box["error"]
     if out is not None:
-        from ..atomic import write_text_atomic
-
         write_text_atomic(out / "dispatch.json", json.dumps(report, indent=1) + "\n")
     lat = report["latency"]["state"]
     print(f"dispatch: {result.reason}; {result.updates_sent} order updates ({result.resends} resent, "

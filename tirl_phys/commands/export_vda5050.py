@@ -12,6 +12,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..atomic import write_text_atomic
+from ..errors import InputError
+from ..physics.consts import ROBOT_PREFIX
+from ..plan import Plan
+from ..scenario import Scenario
+from ..validate import executable_violations
+from ..vda5050.orders import OrderBook, dumps
+
 NAME = "export-vda5050"
 HELP = "write a plan as VDA 5050 order files (first orders, fully released orders, release conditions)"
 
@@ -27,9 +35,6 @@ def add_arguments(p) -> None:
 
 
 def scenario_beside(plan_path: Path, explicit: str | None):
-    from ..errors import InputError
-    from ..scenario import Scenario
-
     if explicit:
         return Scenario.load(explicit)
     d = plan_path.parent
@@ -43,13 +48,6 @@ def scenario_beside(plan_path: Path, explicit: str | None):
 
 
 def run(args) -> int:
-    from ..atomic import write_text_atomic
-    from ..errors import InputError
-    from ..physics.consts import ROBOT_PREFIX
-    from ..plan import Plan
-    from ..validate import executable_violations
-    from ..vda5050.orders import OrderBook, dumps
-
     path = Path(args.plan)
     loaded = Plan.load(path)
     plan = Plan(loaded.positions, None, loaded.solver, loaded.info)  # the cells count (a bounced action is a wait)

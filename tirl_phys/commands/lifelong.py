@@ -17,6 +17,8 @@ from ..errors import InputError
 from ..lifelong import load_problem, make_solver, run_lifelong
 from ..lifelong.report import write_report
 from ..lifelong.solvers import PolicySolver
+from ..physics.fleet import resolve
+from ..physics.margins import Thresholds
 from ..policy_loader import load_policy
 from ..shield import shielded
 
@@ -97,8 +99,6 @@ def run(args) -> int:
     physical = None
     if args.physics:
         from ..lifelong.physical import run_physical  # lazy: MuJoCo is imported only for --physics
-        from ..physics.fleet import resolve
-        from ..physics.margins import Thresholds
 
         fleet = resolve(args.fleet).sample(problem.team_size, args.fleet_seed)
         physical = run_physical(

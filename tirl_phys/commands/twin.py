@@ -12,6 +12,16 @@ bad input.
 
 from __future__ import annotations
 
+import signal
+import threading
+
+from ..physics.executors import ExecutorConfig
+from ..physics.fleet import resolve
+from ..physics.margins import Thresholds
+from ..scenario import Scenario
+from ..vda5050.broker import parse_broker
+from ..vda5050.service import run_twin
+from ..vda5050.twin import TwinConfig
 from ._options import add_video_options, video_options
 
 NAME = "twin"
@@ -53,8 +63,6 @@ def add_twin_options(p) -> None:
 
 
 def twin_config(args, exit_when_idle=None, time_limit=None):
-    from ..vda5050.twin import TwinConfig
-
     return TwinConfig(
         manufacturer=args.manufacturer,
         version=args.vda_version,
@@ -68,8 +76,6 @@ def twin_config(args, exit_when_idle=None, time_limit=None):
 
 def executor_config(args):
     """ExecutorConfig from --sim-dt / --control-dt (the defaults otherwise), as ``simulate`` reads them."""
-    from ..physics.executors import ExecutorConfig
-
     overrides = {k: v for k, v in (("sim_dt", args.sim_dt), ("control_dt", args.control_dt)) if v is not None}
     if "sim_dt" in overrides and "control_dt" not in overrides:
         overrides["control_dt"] = 2 * overrides["sim_dt"]
@@ -77,9 +83,6 @@ def executor_config(args):
 
 
 def fleet_of(args, num_robots: int):
-    from ..physics.fleet import resolve
-    from ..physics.margins import Thresholds
-
     return resolve(args.fleet).sample(num_robots, args.fleet_seed), Thresholds.load(args.thresholds)
 
 
@@ -96,13 +99,6 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    import signal
-    import threading
-
-    from ..scenario import Scenario
-    from ..vda5050.broker import parse_broker
-    from ..vda5050.service import run_twin
-
     size, speed = video_options(args)
     address = parse_broker(args.broker)
     sc = Scenario.load(args.scenario)

@@ -453,7 +453,7 @@ def report_markdown(config: dict, summary: dict, worst: dict | None) -> str:
 def plot(records: list[dict], out: Path, thresholds: Thresholds) -> list[Path]:
     # lazy: matplotlib (a second or more to import) only when a campaign's report is written
     from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # lazy: matplotlib, as above
 
     mc = [r for r in records if not r["ideal"]]
     executors = list(dict.fromkeys(r["executor"] for r in mc))  # the primary one first

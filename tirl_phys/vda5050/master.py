@@ -17,6 +17,8 @@ import queue
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from .broker import BrokerAddress
 from .messages import incoming, instant_action, instant_actions_message, outgoing, parse_timestamp, split_topic, topic
 from .orders import OrderBook
@@ -47,8 +49,6 @@ class DispatchResult:
         return all(self.traversed.get(s) == p for s, p in self.planned.items())
 
     def to_dict(self) -> dict:
-        import numpy as np
-
         lat = {k: {"count": len(v), "p50_ms": float(np.percentile(v, 50) * 1e3) if v else None,
                    "p99_ms": float(np.percentile(v, 99) * 1e3) if v else None,
                    "max_ms": float(max(v) * 1e3) if v else None} for k, v in self.latency.items()}  # fmt: skip

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from ..atomic import write_text_atomic
+from ..physics import gl
 from ..physics.executors import ExecutorConfig
 from ..physics.run import finish_run
 from .broker import BrokerAddress, LocalBroker
@@ -113,8 +114,6 @@ def run_twin(scenario, out, address: BrokerAddress | None, twin: TwinConfig, *, 
     ``on_ready(address)`` is called once the vehicles are ONLINE (tests and ``dispatch`` start from there);
     ``safety``: ``on`` attaches the safety layer (:meth:`~.twin.TwinExecutor.attach_safety`)."""
     if video:
-        from ..physics import gl
-
         gl.require()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
