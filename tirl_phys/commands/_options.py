@@ -79,9 +79,6 @@ def policy_from_args(args):
     return None
 
 
-load_policy = policy_from_args  # its old name (audit): tirl_phys.policy_loader.load_policy opens a file
-
-
 def add_fleet_options(p, fleet_default: str = "ideal") -> None:
     """``--executor``, ``--fleet``, ``--fleet-seed``, ``--thresholds`` (``simulate``, ``reproduce``)."""
     # lazy: the executors import mujoco; eval, train and demos use this module too

@@ -17,7 +17,7 @@ from ..physics.executors import grid_reference
 from ..physics.margins import Thresholds
 from ..physics.trace import PhysicsTrace
 from ..plan import Plan
-from ._options import load_policy
+from ._options import policy_from_args
 
 NAME = "audit"
 HELP = "re-audit a saved physics run (DIR from 'tirl-phys simulate'); exit 0 only when goals reached and CLEAN"
@@ -38,7 +38,7 @@ def run(args) -> int:
     if not d.is_dir():
         raise InputError(f"{d}: no such run folder")
     trace = PhysicsTrace.load(d)
-    policy = load_policy(args) if (args.policy or args.solver) else None
+    policy = policy_from_args(args) if (args.policy or args.solver) else None
     if policy is not None:
         if trace.mode != "policy":
             raise InputError(f"{d}: a plan run has no policy reference; drop --policy/--solver")
