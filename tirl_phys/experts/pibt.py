@@ -198,16 +198,7 @@ class GridInstance:
         m = self._memo[i]
         out = m.get(v)
         if out is None:
-            d = self.dist[i]
-            here = d[v]
-            closer = [u for u in self.nbrs[v] if d[u] < here]
-            farther = [u for u in self.nbrs[v] if d[u] >= here]
-            variants = []
-            for k in range(self.VARIANTS):
-                a = closer[k % len(closer) :] + closer[: k % len(closer)] if closer else []
-                b = farther[k % len(farther) :] + farther[: k % len(farther)] if farther else []
-                variants.append(tuple(a + [v] + b))
-            out = m[v] = tuple(variants)
+            out = m[v] = candidate_orders(self.dist[i], self.nbrs[v], v, self.VARIANTS)
         return out
 
     def h(self, config: Sequence[int]) -> int:
@@ -219,6 +210,20 @@ class GridInstance:
         d0 = [self.dist[i][s] for i, s in enumerate(self.starts)]
         top = max(d0, default=0) + 1
         return [d / top for d in d0]
+
+
+def candidate_orders(dist: Sequence[int], nbrs: Sequence[int], v: int, variants: int) -> tuple[tuple[int, ...], ...]:
+    """PIBT's candidate orders at cell ``v`` for one agent with distance table ``dist``: the neighbours strictly
+    closer to the goal, then ``v`` itself, then the rest; ``variants`` rotations of each group break ties."""
+    here = dist[v]
+    closer = [u for u in nbrs if dist[u] < here]
+    farther = [u for u in nbrs if dist[u] >= here]
+    out = []
+    for k in range(variants):
+        a = closer[k % len(closer) :] + closer[: k % len(closer)] if closer else []
+        b = farther[k % len(farther) :] + farther[: k % len(farther)] if farther else []
+        out.append(tuple(a + [v] + b))
+    return tuple(out)
 
 
 def neighbour_table(free: np.ndarray) -> list[tuple[int, ...]]:

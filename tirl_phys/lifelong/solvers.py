@@ -30,7 +30,7 @@ import numpy as np
 from ..distance import distance_tables
 from ..errors import InputError
 from ..experts.lacam import solve_lacam
-from ..experts.pibt import NONE, _recursion_room, assign, neighbour_table
+from ..experts.pibt import NONE, _recursion_room, assign, candidate_orders, neighbour_table
 from ..observation import make_observation
 from ..rollout import decide, new_decision_state
 from ..rules import action_between
@@ -80,16 +80,7 @@ class PibtCore:
         m = self._memo[i]
         out = m.get(v)
         if out is None:
-            d = self.dist[i]
-            here = d[v]
-            closer = [u for u in self.nbrs[v] if d[u] < here]
-            farther = [u for u in self.nbrs[v] if d[u] >= here]
-            out = []
-            for k in range(self.VARIANTS):
-                a = closer[k % len(closer) :] + closer[: k % len(closer)] if closer else []
-                b = farther[k % len(farther) :] + farther[: k % len(farther)] if farther else []
-                out.append(tuple(a + [v] + b))
-            m[v] = out
+            out = m[v] = candidate_orders(self.dist[i], self.nbrs[v], v, self.VARIANTS)
         return out
 
     def age(self, cur: list[int]) -> None:
