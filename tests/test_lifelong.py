@@ -106,6 +106,21 @@ def test_bad_lorr_files_name_file_and_line(tmp_path, agents, tasks, needle):
     assert needle in str(e.value) and "\n" not in str(e.value)
 
 
+def test_bad_lorr_json_names_the_file_and_line(tmp_path):
+    f = _problem_dir(tmp_path, "2\n0\n11\n", "1\n3\n")
+    f.write_text('{"mapFile": "m.map",\n "teamSize": 2,,}')
+    with pytest.raises(InputError, match=r"p\.json: invalid JSON \(.* at line 2 column"):
+        read_lorr(f)
+    f.write_text("[1, 2]")
+    with pytest.raises(InputError, match=r"p\.json: expected a JSON object, got list"):
+        read_lorr(f)
+    with pytest.raises(InputError, match=r"nope\.json: LoRR problem file not found"):
+        read_lorr(tmp_path / "nope.json")
+    f = _problem_dir(tmp_path, "2\n0\n11\n", "1\n3\n", {"delayConfig": {"colour": 1}})
+    with pytest.raises(InputError, match=r"p\.json: delayConfig field colour is unknown"):
+        read_lorr(f)
+
+
 def test_unreachable_errand_is_refused(tmp_path):
     (tmp_path / "m.map").write_text("type octile\nheight 1\nwidth 5\nmap\n..@..\n")
     (tmp_path / "a.agents").write_text("2\n0\n1\n")

@@ -185,8 +185,16 @@ def test_obstacle_spec_checks_and_seeded_sampling(tmp_path):
         ObstacleSpec(drops=({"kind": "forklift"},))
     p = tmp_path / "obs.json"
     p.write_text('{"drops": [], "colour": 1}')
-    with pytest.raises(InputError, match="colour"):
+    with pytest.raises(InputError, match=r"obs\.json: obstacles field colour is unknown"):
         ObstacleSpec.load(p)
+    p.write_text('{"drops": [}')
+    with pytest.raises(InputError, match=r"obs\.json: invalid JSON \(.* at line 1 column"):
+        ObstacleSpec.load(p)
+    p.write_text("[]")
+    with pytest.raises(InputError, match=r"obs\.json: expected a JSON object"):
+        ObstacleSpec.load(p)
+    with pytest.raises(InputError, match=r"none\.json: obstacles file not found"):
+        ObstacleSpec.load(tmp_path / "none.json")
 
 
 def test_dropper_waits_for_a_free_cell_and_measures_clearance():

@@ -19,12 +19,12 @@ are kept in :attr:`LifelongProblem.unmodelled` and printed in every report.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
+from ..json_config import check_keys, read_json
 from ..scenario import DEFAULT_CELL_SIZE, _components
 from .tasks import DelayConfig, LifelongProblem, Task, TaskStream, pool_size
 
@@ -130,14 +130,7 @@ def _resolve(base: Path, name: object, key: str, src: Path) -> Path:
 def read_lorr(path: str | Path, cell_size: float = DEFAULT_CELL_SIZE) -> LifelongProblem:
     """A LoRR problem JSON -> :class:`LifelongProblem` (the counts as the files state them in ``info``)."""
     src = Path(path)
-    try:
-        data = json.loads(src.read_text())
-    except OSError as exc:
-        raise InputError(f"{src}: cannot read ({exc.strerror})") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{src}:{exc.lineno}: not valid JSON ({exc.msg})") from None
-    if not isinstance(data, dict):
-        raise InputError(f"{src}: a LoRR problem must be a JSON object")
+    data = read_json(src, "LoRR problem file", obj=True)
     for key in ("mapFile", "agentFile", "teamSize", "taskFile"):
         if key not in data:
             raise InputError(f"{src}: missing field {key!r}")
@@ -222,9 +215,7 @@ def read_lorr(path: str | Path, cell_size: float = DEFAULT_CELL_SIZE) -> Lifelon
     if dc is not None:
         if not isinstance(dc, dict):
             raise InputError(f"{src}: delayConfig must be an object")
-        unknown = sorted(set(dc) - set(DELAY_KEYS))
-        if unknown:
-            raise InputError(f"{src}: delayConfig has unknown field {unknown[0]!r}")
+        check_keys(dc, DELAY_KEYS, src, "delayConfig field")
         delay = DelayConfig(**{DELAY_KEYS[k]: v for k, v in dc.items()})
 
     info = {

@@ -22,7 +22,6 @@ Bad values raise :class:`~tirl_phys.errors.InputError` naming the file and the f
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +31,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..frames import cell_to_world, world_to_cell
+from ..json_config import check_keys, read_json
 from . import consts
 from .footprint import corners, rectangle_distance
 
@@ -99,18 +99,8 @@ class ObstacleSpec:
     @classmethod
     def load(cls, path: str | Path) -> ObstacleSpec:
         p = Path(path)
-        try:
-            d = json.loads(p.read_text())
-        except FileNotFoundError:
-            raise InputError(f"{p}: obstacles file not found") from None
-        except json.JSONDecodeError as exc:
-            raise InputError(f"{p}: invalid JSON ({exc.msg} at line {exc.lineno})") from None
-        if not isinstance(d, dict):
-            raise InputError(f"{p}: an obstacles file must hold a JSON object")
-        known = {f.name for f in dataclasses.fields(cls)} - {"source"}
-        for key in d:
-            if key not in known:
-                raise InputError(f"{p}: obstacles field {key} is unknown (known: {', '.join(sorted(known))})")
+        d = read_json(p, "obstacles file", obj=True)
+        check_keys(d, {f.name for f in dataclasses.fields(cls)} - {"source"}, p, "obstacles field")
         return cls(**d, source=str(p))
 
     def sample(self, scenario, seed: int) -> tuple[Drop, ...]:
