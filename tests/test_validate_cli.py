@@ -81,6 +81,23 @@ def test_validate_a_policy_and_a_plan_file(tmp_path, capsys, scenario_file):
     assert code == (0 if rep["runs"][0]["verdict"] == "CLEAN" and rep["runs"][0]["success"] else 1)
 
 
+def test_validate_a_generated_spec_case(tmp_path, capsys):
+    from tirl_phys.benchmarks.specs import resolve_scenario
+
+    spec = "random:8:2:0.1:0#1"
+    out = tmp_path / "g"
+    code, stdout, _ = run_cli(capsys, "validate", spec, "--solver", "odrmstar", "--fleet", "ideal", "--runs", 1,
+                              "--executor", "lockstep", "--no-video", "--no-progress", "--out", out)  # fmt: skip
+    sc = resolve_scenario(spec)
+    rep = json.loads((out / "report.json").read_text())
+    assert code == 0 and "lockstep: 1 runs, goals reached 1/1" in stdout
+    assert rep["config"]["cases"] == [sc.name] == ["random-8-2#1"]
+    assert json.loads((out / "worst" / "trace.json").read_text())["scenario"]["starts"] == sc.starts.tolist()
+    code, _, err = run_cli(capsys, "validate", "random:8:2:0.1:0#x", "--solver", "odrmstar", "--runs", 1,
+                           "--no-video", "--no-progress", "--out", tmp_path / "bad")  # fmt: skip
+    assert code == 2 and "case index 'x' is not an integer" in err and not (tmp_path / "bad").exists()
+
+
 def _fleet_file(tmp_path, data) -> str:
     p = tmp_path / "fleet.json"
     p.write_text(json.dumps(data))

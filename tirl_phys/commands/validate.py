@@ -1,6 +1,6 @@
 """``tirl-phys validate``: Monte-Carlo validation of a policy or a plan on an uncertain fleet (sim-to-real check).
 
-    tirl-phys validate SCENARIO | --suite dhc [--sizes 40 --agents 16 --cases 20]
+    tirl-phys validate SCENARIO | SPEC#K | --suite dhc [--sizes 40 --agents 16 --cases 20]
         (--policy CKPT | --solver odrmstar | --plan FILE) [--fleet PRESET|FILE] [--executor adg[,lockstep,orca]]
         --runs N [--workers K] [--ray [ADDRESS]] [--resume] [--deadlock-time S] --out DIR
 
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..benchmarks.specs import SCENARIO_HELP, resolve_scenario
 from ..errors import InputError
 from ..evaluate.suites import load_suite, parse_ints
 from ..experts.solver import EXECUTOR_ALIASES, solver_choices
@@ -45,7 +46,7 @@ MAX_RUNS = 100_000  # --runs per case and executor (1e5 runs of ~1 s each is alr
 
 
 def add_arguments(p) -> None:
-    p.add_argument("scenario", nargs="?", help="scenario file (.json, .scen, benchmark .npz#K); or --suite")
+    p.add_argument("scenario", nargs="?", help=f"{SCENARIO_HELP}; or --suite")
     p.add_argument("--suite", nargs="+", default=None, metavar="SUITE", help="dhc | movingai DIR | random:S:A:D:SEED")
     p.add_argument("--sizes", default=None, help="suite: map sides to keep, e.g. 40")
     p.add_argument("--agents", default=None, help="suite: team sizes to keep, e.g. 16")
@@ -121,7 +122,7 @@ def build(args):
             for s, c in zip(setting.scenarios, setting.cases)
         ]
     else:
-        scenarios = [Scenario.load(args.scenario)]
+        scenarios = [resolve_scenario(args.scenario)]
     if args.policy and not Path(args.policy).is_file():
         raise InputError(f"policy file {args.policy} not found")
     return assemble(
