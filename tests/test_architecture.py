@@ -104,9 +104,7 @@ def test_imports_go_down_the_layers_only():
 
 
 # function-level imports that still close a circle, named until their owner breaks it (the list only shrinks):
-# train.config reads DEFAULT_MIX / parse_mix from train.stream, which imports train.dataset, which imports
-# train.config; moving FamilySpec, DEFAULT_MIX and parse_mix into a module of their own breaks it
-PENDING_EDGES: dict[str, set[str]] = {"tirl_phys.train.config": {"tirl_phys.train.stream"}}
+PENDING_EDGES: dict[str, set[str]] = {}  # circles still closed by a lazy import: none
 
 
 def test_no_import_circles():

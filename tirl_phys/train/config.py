@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import InputError
+from .family_mix import DEFAULT_MIX, parse_mix
 
 CONFIG_DIR = Path(__file__).with_name("configs")
 #: the experts demos can come from: ODrM* (the paper's), or prioritised planning in index order (labels that give
@@ -23,8 +24,6 @@ DATA_SOURCES = ("demos", "stream")
 
 
 def _default_mix() -> tuple:
-    from .stream import DEFAULT_MIX  # lazy: the stream module imports dataset, which imports this module
-
     return tuple(dict(m) for m in DEFAULT_MIX)
 
 
@@ -242,8 +241,6 @@ class TrainConfig:
         if self.data_source not in DATA_SOURCES:
             raise InputError(f"data_source must be one of {', '.join(DATA_SOURCES)}, got {self.data_source!r}")
         object.__setattr__(self, "stream_families", tuple(dict(m) for m in self.stream_families))
-        from .stream import parse_mix  # lazy: the stream module imports dataset, which imports this module
-
         try:
             parse_mix(self.stream_families)
         except ValueError as exc:
