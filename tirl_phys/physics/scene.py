@@ -212,26 +212,8 @@ def _place_robots(spec: mujoco.MjSpec, robot: mujoco.MjSpec, starts_xy: np.ndarr
     spec.attach(fleet, prefix=prefix.removesuffix("/"), frame=spec.worldbody.add_frame())
 
 
-def build_scene(
-    scenario: Scenario,
-    agv: AgvParams | None = None,
-    sim_dt: float = 0.005,
-    check_fit: bool = True,
-    sleep: bool = False,
-) -> Scene:
-    """The MuJoCo scene of ``scenario`` with one ``agv`` per robot.
-
-    ``sleep``: robots that stand still fall asleep (``mjENBL_SLEEP``, each robot's tree allowed to sleep
-    although it is actuated; MuJoCo then skips it until a contact or the executor wakes it): a robot at rest
-    costs almost nothing (measured, 256 robots on 64x64: 3.6 ms a physics step awake, 0.5 ms asleep).
-
-    ``sim_dt`` is the physics timestep written into the model (the executor passes its setting).
-    ``check_fit``: refuse (InputError) an AGV whose footprint is not safe on the scenario's cells
-    (:meth:`AgvParams.check_fits`); False only to study unsafe footprints.
-    """
-    agv = agv or AgvParams()
-    if check_fit:
-        agv.check_fits(scenario.cell_size)
+def _new_spec(scenario: Scenario, sim_dt: float) -> mujoco.MjSpec:
+    """An empty scene spec: options, render quality and the statistics the free camera frames."""
     H, W = scenario.shape
     c = scenario.cell_size
     spec = mujoco.MjSpec()
@@ -247,8 +229,10 @@ def build_scene(
     spec.visual.headlight.specular = [0.0, 0.0, 0.0]
     spec.stat.center = [W * c / 2, H * c / 2, 0.0]
     spec.stat.extent = float(max(H, W) * c)
-    world = spec.worldbody
+    return spec
 
+
+def _add_floor_light_camera(world, H: int, W: int, c: float) -> None:
     # floor: only wheels and casters touch it (FLOOR_BIT); margin of one cell around the map.  The chassis box
     # (15 mm above the floor) is not paired with it: a box-plane test per robot and physics step that never
     # finds a contact while a robot stands (a robot that tips over shows in the monitor's tilt instead)
@@ -275,10 +259,9 @@ def build_scene(
     cam_h = 0.55 * max(H, W) * c / np.tan(np.radians(fovy / 2)) + OBSTACLE_HEIGHT
     world.add_camera(name="overview", pos=[W * c / 2, H * c / 2, cam_h], fovy=fovy)
 
-    # Bodies whose geoms never collide (all bits 0) are skipped by MuJoCo's body-level broadphase, so
-    # decorations live in their own static body rather than in the world body next to the floor.
-    deco = world.add_body(name="decorations")
-    # grid lines on the cell borders (visual; thin boxes 1 mm above the floor)
+
+def _add_grid_lines(deco, H: int, W: int, c: float) -> None:
+    """Grid lines on the cell borders (visual; thin boxes 1 mm above the floor)."""
     line_h = 0.001
     for k in range(H + 1):
         y = k * c
@@ -307,7 +290,11 @@ def build_scene(
             0,
         )
 
-    # obstacles and the border wall: collision boxes robots' bodies hit (BODY_BIT)
+
+def _add_obstacles(world, scenario: Scenario) -> tuple[np.ndarray, list]:
+    """Obstacles and the border wall: collision boxes robots' bodies hit (BODY_BIT) -> (rectangles, geoms)."""
+    H, W = scenario.shape
+    c = scenario.cell_size
     rects = obstacle_rectangles(scenario.obstacles)
     walls = np.array([[-1, -1, -1, W], [H, H, -1, W], [0, H - 1, -1, -1], [0, H - 1, W, W]], dtype=np.int64)
     all_rects = np.concatenate([rects, walls])
@@ -336,9 +323,12 @@ def build_scene(
             consts.BODY_BIT,
         )
         rect_geoms.append(g)
+    return all_rects, rect_geoms
 
-    # goal markers: flat discs in the robot's colour, never in contact
-    goals_xy = cell_to_world(scenario.goals, (H, W), c)
+
+def _add_goal_markers(deco, scenario: Scenario) -> None:
+    """Goal markers: flat discs in the robot's colour, never in contact."""
+    goals_xy = cell_to_world(scenario.goals, scenario.shape, scenario.cell_size)
     for i, (x, y) in enumerate(goals_xy):
         rgba = robot_color(i).copy()
         rgba[3] = 0.55
@@ -346,29 +336,68 @@ def build_scene(
             name=f"{consts.GOAL_PREFIX}{i}",
             type=mujoco.mjtGeom.mjGEOM_CYLINDER,
             pos=[float(x), float(y), 0.002],
-            size=[0.3 * c, 0.001, 0],
+            size=[0.3 * scenario.cell_size, 0.001, 0],
             rgba=list(rgba),
             contype=0,
             conaffinity=0,
             group=consts.GROUP_MARKERS,
         )
 
+
+def _allow_sleep(spec: mujoco.MjSpec) -> None:
+    spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
+    for b in spec.worldbody.bodies:
+        if b.name.startswith(consts.ROBOT_PREFIX.format("").rstrip("/")) and b.name.endswith("/" + consts.BASE_BODY):
+            b.sleep = mujoco.mjtSleepPolicy.mjSLEEP_ALLOWED  # actuated trees never sleep unless allowed
+
+
+def build_scene(
+    scenario: Scenario,
+    agv: AgvParams | None = None,
+    sim_dt: float = 0.005,
+    check_fit: bool = True,
+    sleep: bool = False,
+) -> Scene:
+    """The MuJoCo scene of ``scenario`` with one ``agv`` per robot.
+
+    ``sleep``: robots that stand still fall asleep (``mjENBL_SLEEP``, each robot's tree allowed to sleep
+    although it is actuated; MuJoCo then skips it until a contact or the executor wakes it): a robot at rest
+    costs almost nothing (measured, 256 robots on 64x64: 3.6 ms a physics step awake, 0.5 ms asleep).
+
+    ``sim_dt`` is the physics timestep written into the model (the executor passes its setting).
+    ``check_fit``: refuse (InputError) an AGV whose footprint is not safe on the scenario's cells
+    (:meth:`AgvParams.check_fits`); False only to study unsafe footprints.
+    """
+    agv = agv or AgvParams()
+    if check_fit:
+        agv.check_fits(scenario.cell_size)
+    H, W = scenario.shape
+    c = scenario.cell_size
+    spec = _new_spec(scenario, sim_dt)
+    world = spec.worldbody
+    _add_floor_light_camera(world, H, W, c)
+    # Bodies whose geoms never collide (all bits 0) are skipped by MuJoCo's body-level broadphase, so
+    # decorations live in their own static body rather than in the world body next to the floor.
+    deco = world.add_body(name="decorations")
+    _add_grid_lines(deco, H, W, c)
+    all_rects, rect_geoms = _add_obstacles(world, scenario)
+    _add_goal_markers(deco, scenario)
+
     # robots: the asset instanced once per robot (grown by doubling, then attached once)
     robot_spec = mujoco.MjSpec.from_file(agv.xml)
     starts_xy = cell_to_world(scenario.starts, (H, W), c)
     _place_robots(spec, robot_spec, starts_xy)
     names = [consts.ROBOT_PREFIX.format(i).rstrip("/") for i in range(scenario.num_agents)]
-
     if sleep:
-        spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
-        for b in spec.worldbody.bodies:
-            if b.name.startswith(consts.ROBOT_PREFIX.format("").rstrip("/")) and b.name.endswith(
-                "/" + consts.BASE_BODY
-            ):
-                b.sleep = mujoco.mjtSleepPolicy.mjSLEEP_ALLOWED  # actuated trees never sleep unless allowed
+        _allow_sleep(spec)
     model = spec.compile()
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
+    return _scene(scenario, agv, spec, model, data, names, all_rects, rect_geoms)
+
+
+def _scene(scenario: Scenario, agv: AgvParams, spec, model, data, names: list[str], all_rects, rect_geoms) -> Scene:
+    """The compiled model's index tables for the executors, the monitor and the audit."""
 
     def gid(name: str) -> int:
         return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
