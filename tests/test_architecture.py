@@ -141,40 +141,7 @@ def test_grid_and_physics_never_import_each_other():
 # Function-level imports without a "# lazy:" reason in files whose owners had not finished their cleanup when
 # this check landed: (file, imported module) pairs.  The list only shrinks: a new unexplained lazy import fails;
 # delete an entry when its import is moved to module level or given its reason.
-UNEXPLAINED: set[tuple[str, str]] = {
-    ("tirl_phys/policy/onnx_export.py", ".."),
-    ("tirl_phys/policy/onnx_export.py", ".inference"),
-    ("tirl_phys/policy/onnx_export.py", "onnx"),
-    ("tirl_phys/policy/onnx_export.py", "onnxruntime"),
-    ("tirl_phys/policy/onnx_export.py", "torch"),
-    ("tirl_phys/shield.py", ".distance"),
-    ("tirl_phys/shield.py", ".experts.pibt"),
-    ("tirl_phys/shield.py", ".policy.action_selection"),
-    ("tirl_phys/train/__init__.py", ".trainer"),
-    ("tirl_phys/train/dataset.py", "..atomic"),
-    ("tirl_phys/train/dataset.py", "..cluster"),
-    ("tirl_phys/train/dataset.py", "..experts"),
-    ("tirl_phys/train/dataset.py", "..experts.lacam"),
-    ("tirl_phys/train/dataset.py", "..experts.priority"),
-    ("tirl_phys/train/dataset.py", "tqdm"),
-    ("tirl_phys/train/export.py", "..policy"),
-    ("tirl_phys/train/relabel.py", "..rollout"),
-    ("tirl_phys/train/stream.py", "..benchmarks.families"),
-    ("tirl_phys/train/trainer.py", ".."),
-    ("tirl_phys/train/trainer.py", "..atomic"),
-    ("tirl_phys/train/trainer.py", "..cluster"),
-    ("tirl_phys/train/trainer.py", "..plan"),
-    ("tirl_phys/train/trainer.py", "..policy"),
-    ("tirl_phys/train/trainer.py", "..policy.policy_file"),
-    ("tirl_phys/train/trainer.py", ".export"),
-    ("tirl_phys/train/trainer.py", ".relabel"),
-    ("tirl_phys/train/trainer.py", ".stream"),
-    ("tirl_phys/train/trainer.py", "matplotlib"),
-    ("tirl_phys/train/trainer.py", "matplotlib.pyplot"),
-    ("tirl_phys/train/trainer.py", "torch"),
-    ("tirl_phys/train/trainer.py", "tqdm"),
-    ("tirl_phys/train/training_state.py", "torch"),
-}
+UNEXPLAINED: set[tuple[str, str]] = set()
 
 
 def function_level_imports() -> list[tuple[str, int, str, bool]]:

@@ -25,8 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .distance import distance_tables
 from .errors import InputError
 from .observation import FOV, Observation
+from .policy.action_selection import select_actions
 from .rules import NUM_ACTIONS
 
 SHIELDS = ("pibt",)
@@ -77,7 +79,6 @@ def tie_breakers(
     idx = (agents - np.arange(agents, dtype=np.float64)) / (agents + 1.0)  # (0, 1), lower index larger
     if obstacles is None:
         return idx
-    from .distance import distance_tables
 
     tables = distance_tables(obstacles, goals)  # [N, H, W]
     d = tables[np.arange(agents), starts[:, 0], starts[:, 1]].astype(np.float64)  # [N]
@@ -147,8 +148,7 @@ class PibtShield:
         obs: flat observations [A*N, ...] of those cases, robots of a case consecutive; positions, goals
         int[A, N, 2]; obstacles bool[A, H, W] (or [H, W] for all).  Updates the priorities in ``state``.
         """
-        from .experts.pibt import pibt_step
-        from .policy.action_selection import select_actions
+        from .experts.pibt import pibt_step  # lazy: tirl_phys.experts loads every planner
 
         positions = np.asarray(positions, dtype=np.int64)
         goals = np.asarray(goals, dtype=np.int64)

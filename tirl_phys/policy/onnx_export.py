@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import __version__
 from ..atomic import atomic_path
 from ..errors import InputError
 from ..observation import CHANNELS, FOV, Observation
@@ -38,7 +39,7 @@ DEFAULT_OPSET = 17
 
 
 def _as_policy(policy_or_path: Any):
-    from .inference import Policy, load
+    from .inference import Policy, load  # lazy: inference loads torch
 
     if isinstance(policy_or_path, Policy):
         return policy_or_path
@@ -65,9 +66,9 @@ def example_observation(batch: int, seed: int = 0, size: int = 40) -> Observatio
 
 def export_onnx(policy_or_path: Any, out: str | os.PathLike, opset: int = DEFAULT_OPSET) -> Path:
     """Export a :class:`Policy` (or a checkpoint path) to ``out`` (written atomically); returns the path."""
-    import onnx
-    import torch
-    from torch import nn
+    import onnx  # lazy: onnx is an optional export dependency
+    import torch  # lazy: torch only for the export
+    from torch import nn  # lazy: as above
 
     policy = _as_policy(policy_or_path)
     net = policy.net
@@ -81,7 +82,7 @@ def export_onnx(policy_or_path: Any, out: str | os.PathLike, opset: int = DEFAUL
         def forward(self, field, prev_action, position):
             return self.net(field.float(), prev_action.float(), position.float())
 
-    from .inference import check_observation
+    from .inference import check_observation  # lazy: inference loads torch
 
     _, ex_field, ex_prev, ex_pos = check_observation(example_observation(2), channels=net.in_channels)
     args = (torch.from_numpy(ex_field), torch.from_numpy(ex_prev), torch.from_numpy(ex_pos))
@@ -127,8 +128,6 @@ def export_onnx(policy_or_path: Any, out: str | os.PathLike, opset: int = DEFAUL
 
 
 def _project_version() -> str:
-    from .. import __version__
-
     return __version__
 
 
@@ -136,7 +135,7 @@ class OnnxPolicy:
     """Runs an exported policy with onnxruntime; same ``border`` / ``q_values`` / ``act`` as :class:`Policy`."""
 
     def __init__(self, path: str | os.PathLike, selection: ActionSelection | None = None, threads: int = 1) -> None:
-        import onnxruntime as ort
+        import onnxruntime as ort  # lazy: onnxruntime is an optional dependency
 
         path = Path(path)
         src = f"ONNX policy {path}"
@@ -176,7 +175,7 @@ class OnnxPolicy:
         return self.selection.mode == "greedy"
 
     def q_values(self, obs: Observation) -> np.ndarray:
-        from .inference import check_observation
+        from .inference import check_observation  # lazy: inference loads torch
 
         lead, field, prev, pos = check_observation(obs, channels=self.spec.channels)
         feeds = {

@@ -16,7 +16,7 @@ from .replay import ReplayBuffer
 
 def __getattr__(name: str):
     if name == "Trainer":
-        from .trainer import Trainer
+        from .trainer import Trainer  # lazy: the trainer loads torch; `import tirl_phys.train` stays torch-free
 
         return Trainer
     raise AttributeError(name)

@@ -27,8 +27,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
-from ..atomic import write_bytes_atomic
+from ..atomic import write_bytes_atomic, write_text_atomic
+from ..cluster import ray_connect, ray_map
 from ..errors import InputError, ScenarioError
 from ..generate import random_scenario
 from ..observation import CHANNELS, FOV, BatchObserver, cost_to_go, motion, outranking
@@ -96,12 +98,12 @@ def solve_expert_detailed(
     ``expert`` "priority": prioritised planning in index order (:mod:`tirl_phys.experts.priority`), and ODrM*
     with the same limit where the index order finds no plan (the plan's ``solver`` says which one labelled it).
     """
-    from ..experts import solve_detailed  # late: keeps `import tirl_phys.train` light
+    from ..experts import solve_detailed  # lazy: the planners are heavy to import; keeps `import tirl_phys.train` light
 
     if expert == "lacam" or expert.startswith("lacam:"):
         # LaCAM (its first solution: PIBT's speed on easy instances) or LaCAM* refining for REFINE seconds
         # (MAPF-GPT's labeller is LaCAM3 with its refiner); no ODrM* behind it: LaCAM is complete
-        from ..experts.lacam import solve_lacam
+        from ..experts.lacam import solve_lacam  # lazy: as above
 
         refine = float(expert.split(":", 1)[1]) if ":" in expert else 0.0
         res = solve_lacam(scenario, time_limit=time_limit, refine=refine)
@@ -110,7 +112,7 @@ def solve_expert_detailed(
         plan = res.plan.trimmed()
         return Plan(plan.positions, plan.actions, solver=expert, info=plan.info), SOLVED
     if expert == "priority":
-        from ..experts.priority import solve_priority
+        from ..experts.priority import solve_priority  # lazy: as above
 
         res = solve_priority(scenario, time_limit=time_limit)
         if res.plan is not None:
@@ -263,8 +265,6 @@ def generate_demos(
     ("" = ``ray.init``'s own discovery, else its address; it stays connected for the process); the shards are
     the same either way.
     """
-    from tqdm import tqdm
-
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     workers = config.demo_workers if workers is None else workers
@@ -279,8 +279,6 @@ def generate_demos(
     if total:
         flat = [spec for _, _, specs in todo for spec in specs]
         if ray_address is not None:
-            from ..cluster import ray_connect
-
             # before the progress bar, so an unreachable address is one line; connected for the process
             # (Ray's exit handler ends it), so later calls here and in the trainer reuse the connection
             ray_connect(ray_address)
@@ -323,8 +321,6 @@ def _demos_on_ray(
     :func:`write_shard` sorts a block by instance index, so each shard holds exactly what the local path
     writes for it (the solve times aside).
     """
-    from ..cluster import ray_map
-
     block_of = {(spec.stage, spec.index): key for key, specs in blocks.items() for spec in specs}
     size = {key: len(specs) for key, specs in blocks.items()}
     got: dict[tuple[int, int], list[dict]] = {key: [] for key in blocks}
@@ -341,7 +337,6 @@ def _demos_on_ray(
 
 def write_index(config: TrainConfig, root: Path) -> dict:
     """Counts over all shards present (so resumed generations report the whole set)."""
-    from ..atomic import write_text_atomic
 
     per_stage = []
     for s in range(len(config.stages)):
@@ -390,7 +385,7 @@ def relabel(
     sc = scenario.with_agents(np.asarray(positions, dtype=np.int64), scenario.goals, name=f"{scenario.name}-dagger")
     plan, status = solve_expert_detailed(sc, epsilon, time_limit, expert)
     if plan is None and status == TIMEOUT and fallback:
-        from ..experts import solve_detailed
+        from ..experts import solve_detailed  # lazy: the planners are heavy to import
 
         res = solve_detailed(sc, solver=fallback, time_limit=time_limit)
         plan = res.plan.trimmed() if res.plan is not None else None
@@ -417,8 +412,6 @@ def relabel_many(jobs: Sequence[tuple], workers: int = 1, ray_address: str | Non
     """
     jobs = list(jobs)
     if ray_address is not None and jobs:
-        from ..cluster import ray_connect, ray_map
-
         ray_connect(ray_address)  # connected for the process: DAgger rounds must not restart Ray
         out: list[Demo | None] = [None] * len(jobs)
 
@@ -534,7 +527,6 @@ def build_samples(
     channels: int = CHANNELS,
 ) -> ExpertSamples:
     """Rebuild the observations of all demos (deterministic in ``seed``)."""
-    from tqdm import tqdm
 
     rng = np.random.default_rng(seed)
     bar = tqdm(demos, desc="expert samples", disable=not progress)

@@ -14,7 +14,7 @@ def export_policy(trainer, path: str | os.PathLike, temperature: float, summary:
     The card records the training config, the command line, the data (demo counts, DAgger relabels) and both
     greedy and sampled validation results (validation set drawn with its own seed, never the DHC test set).
     """
-    from ..policy import ActionSelection, ObservationSpec, save_checkpoint
+    from ..policy import ActionSelection, ObservationSpec, save_checkpoint  # lazy: the checkpoint writer loads torch
 
     c = trainer.config
     val = summary["final_validation"]

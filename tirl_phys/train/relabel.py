@@ -23,6 +23,7 @@ import numpy as np
 
 from ..grid import BatchGridEnv
 from ..plan import Plan
+from ..rollout import decide
 from ..rules import STAY
 from ..scenario import Scenario
 from . import dataset as ds
@@ -77,8 +78,6 @@ def relabel_round(
 
     Returns (expert samples, stats).  Scenarios of one call must share a map shape and team size (one batched env).
     """
-    from ..rollout import decide
-
     env = BatchGridEnv(scenarios, max_steps=max_steps, border=border)
     B, N = env.batch_size, env.num_agents
     checks: list[list[tuple[int, np.ndarray, np.ndarray, Plan | None, tuple[int, int] | None]]] = [[] for _ in range(B)]

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..benchmarks.families import family_map
 from ..errors import ScenarioError
 from ..generate import place_agents, random_map
 from ..observation import CHANNELS
@@ -67,7 +68,6 @@ class BlockSpec:
 
 def stream_scenario(spec: BlockSpec, j: int) -> tuple[Scenario, str]:
     """Instance ``j`` of a block: (scenario, family label); ScenarioError when the agents cannot be placed."""
-    from ..benchmarks.families import family_map
 
     rng = np.random.default_rng(np.random.SeedSequence([spec.seed, STREAM_TAG, spec.block, j]))
     w = np.array([m.weight for m in spec.mix])

@@ -32,11 +32,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
-from ..atomic import atomic_path
+from ..atomic import atomic_path, write_text_atomic
+from ..cluster import ray_connect
 from ..errors import InputError
 from ..generate import random_suite
 from ..grid import BatchGridEnv
+from ..plan import Plan
 from ..policy.action_selection import ActionSelection, select_actions
 from ..rollout import RepeatDetector, decide
 from ..rules import NUM_ACTIONS
@@ -45,7 +48,9 @@ from . import dataset as ds
 from .config import TrainConfig
 from .curriculum import Curriculum, stage_batch
 from .model_selection import Outcome, choose
+from .relabel import relabel_round
 from .replay import ReplayBuffer
+from .stream import SampleStream, block_spec, stream_scenario
 from .training_state import load_state, save_state
 
 CHECKPOINT = "checkpoint.pt"
@@ -74,9 +79,9 @@ class Trainer:
         ray_address: str | None = None,
         workers: int | None = None,
     ) -> None:
-        import torch
+        import torch  # lazy: torch only when training
 
-        from .. import policy as pol
+        from .. import policy as pol  # lazy: tirl_phys.policy loads torch
 
         self.torch = torch
         self.config = config
@@ -131,8 +136,6 @@ class Trainer:
         self.replay = ReplayBuffer(config.replay_capacity, ds.field_bits(self.channels))
         self.curriculum = Curriculum.from_config(config)
         if ray_address is not None:
-            from ..cluster import ray_connect
-
             # once for the run (left to Ray's exit handler): the demos and every DAgger round use this connection
             ray_connect(ray_address)
         self.stream = None
@@ -141,7 +144,6 @@ class Trainer:
         if config.data_source == "stream":
             # fresh instances labelled by producer processes while the learner trains (tirl_phys.train.stream);
             # the number of producers is a run-time choice (--workers): blocks are the same whatever it is
-            from .stream import SampleStream, block_spec
 
             self.stream = SampleStream(
                 block_spec(config, self.channels),
@@ -191,7 +193,7 @@ class Trainer:
 
     def _init_from(self, path: str) -> None:
         """Warm start: the weights of a policy checkpoint of the same network (online and target)."""
-        from ..policy.policy_file import read_checkpoint
+        from ..policy.policy_file import read_checkpoint  # lazy: policy_file reads torch checkpoints
 
         ck = read_checkpoint(path)
         src = ck.network()
@@ -341,7 +343,7 @@ class Trainer:
     # ------------------------------------------------------------------ losses
     def losses(self):
         """(total, L1 or None, L2, expert accuracy) for one update's minibatches."""
-        from ..policy import ddqn_loss, supcon_imitation_loss
+        from ..policy import ddqn_loss, supcon_imitation_loss  # lazy: the losses load torch
 
         t, c = self.torch, self.config
         l1 = None
@@ -557,9 +559,6 @@ class Trainer:
         and queue the samples (served once each, at most ``relabel_fraction`` of an expert minibatch)."""
         import dataclasses
 
-        from .relabel import relabel_round
-        from .stream import stream_scenario
-
         c = self.config
         # scenarios from a block index range the stream itself never reaches (2**40 + round)
         rnd = len(self.relabel_stats)
@@ -666,7 +665,6 @@ class Trainer:
         for k in ("positions", "prev_actions", "steps", "done", "truncated"):
             setattr(self.env, k, e[k].copy())
         self.env.prev_positions = e.get("prev_positions", e["positions"]).copy()  # runs saved before tirl_m
-        from ..plan import Plan
 
         dag = [
             ds.Demo(_scenario_from_state(d["scenario"]), Plan(d["positions"]), int(d["stage"]))
@@ -706,7 +704,6 @@ class Trainer:
         keep = [
             ln for ln in p.read_text().splitlines() if ln.strip() and json.loads(ln).get("update", 0) <= self.updates
         ]
-        from ..atomic import write_text_atomic
 
         write_text_atomic(p, "".join(ln + "\n" for ln in keep))
 
@@ -717,7 +714,6 @@ class Trainer:
     # ------------------------------------------------------------------ main loop
     def run(self, stop_after: int | None = None) -> dict:
         """Train until ``config.updates`` (or ``stop_after`` more updates, for tests); export the policy at the end."""
-        from tqdm import tqdm
 
         c = self.config
         self._truncate_log()
@@ -787,7 +783,7 @@ class Trainer:
 
     def snapshot(self) -> Path:
         """The current weights as a policy checkpoint (softmax at val_temperature) for external model selection."""
-        from ..policy import ActionSelection, ObservationSpec, save_checkpoint
+        from ..policy import ActionSelection, ObservationSpec, save_checkpoint  # lazy: loads torch
 
         path = self.out / "snapshots" / f"policy_u{self.updates:06d}.pt"
         return save_checkpoint(
@@ -801,7 +797,7 @@ class Trainer:
 
     def finish(self) -> dict:
         """Final validation (temperature choice) and the exported policy + summary."""
-        from .export import export_policy
+        from .export import export_policy  # lazy: export loads torch via tirl_phys.policy
 
         exported = self.updates
         if self.best is not None:
@@ -823,7 +819,6 @@ class Trainer:
             "final_validation": final,
         }
         export_policy(self, self.out / "policy.pt", final["temperature"], summary)
-        from ..atomic import write_text_atomic
 
         write_text_atomic(self.out / "summary.json", json.dumps(summary, indent=1) + "\n")
         self.write_reports()
@@ -846,10 +841,10 @@ def write_reports(out: str | os.PathLike) -> None:
                 w = csv.DictWriter(f, fieldnames=keys)
                 w.writeheader()
                 w.writerows(table)
-    import matplotlib
+    import matplotlib  # lazy: matplotlib is optional, only for plots
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: as above
 
     if train:
         fig, ax = plt.subplots(figsize=(6, 3.5))

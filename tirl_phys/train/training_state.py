@@ -22,7 +22,7 @@ _DIGEST = 32
 
 def save_state(path: str | os.PathLike, state: dict) -> int:
     """Write ``state`` (torch-serialisable) to ``path`` via a temporary file + rename; returns the size in bytes."""
-    import torch
+    import torch  # lazy: torch only when a state is saved or loaded
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -36,7 +36,7 @@ def save_state(path: str | os.PathLike, state: dict) -> int:
 
 def load_state(path: str | os.PathLike) -> dict:
     """Read a checkpoint written by :func:`save_state`; InputError if missing, foreign or corrupted."""
-    import torch
+    import torch  # lazy: as above
 
     path = Path(path)
     if not path.is_file():
