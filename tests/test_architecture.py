@@ -186,7 +186,7 @@ def test_function_level_imports_say_why():
 
 MAX_FUNCTION_LINES = 120
 # physics and experts functions still longer than MAX_FUNCTION_LINES (the owner splits them; the list only shrinks)
-LONG_FUNCTIONS = {"tirl_phys/physics/scene.py:build_scene"}
+LONG_FUNCTIONS: set[str] = set()
 
 
 def test_no_long_functions_in_physics_and_experts():
