@@ -29,6 +29,13 @@ for folder in DATA_FOLDERS:
         if d.name == "__pycache__":
             continue
         rel = d.relative_to(ROOT)
+        dotted = next((k for k, part in enumerate(rel.parts) if "." in part), None)
+        if dotted is not None:
+            # a folder name with a dot (LoRR's `random.domain/`) cannot be a package: its files travel as data of
+            # the nearest package above it (created first: parents sort before their children)
+            above = ".".join((SHIPPED, *rel.parts[:dotted]))
+            package_data[above].append("/".join((*rel.parts[dotted:], "*")))
+            continue
         name = ".".join((SHIPPED, *rel.parts))
         packages.append(name)
         package_dir[name] = str(rel)
