@@ -140,7 +140,9 @@ def test_relabels_are_capped_in_the_mix_and_resume_exactly(tmp_path):
     from tirl_phys.train import Trainer
 
     c = _config(updates=8, checkpoint_every=4, log_every=4, relabel_every=2, relabel_check_every=4, relabel_steps=4)
-    c = c.replace(env_max_steps=12, relabel_rollouts=1)  # short rollouts: the test is about the bookkeeping
+    # short rollouts: the test is about the bookkeeping; LaCAM's searches here take ~2.6 s and must end by
+    # themselves, not at a wall-clock limit (a limit that binds makes the labels depend on the machine's load)
+    c = c.replace(env_max_steps=12, relabel_rollouts=1, relabel_time_limit=60.0)
     full = Trainer(c, tmp_path / "full", progress=False, workers=0)
     full.run(stop_after=8)
     assert len(full.relabel_stats) == 4
