@@ -267,8 +267,8 @@ def parse_grid(rows, source: str | None = None) -> np.ndarray:
     return out
 
 
-def read_movingai_map(path: str | os.PathLike) -> np.ndarray:
-    """A MovingAI .map file -> bool[H, W]."""
+def read_movingai_header(path: str | os.PathLike) -> tuple[int, int, list[tuple[int, str]]]:
+    """A MovingAI .map file's height, width and non-empty map rows as (1-based line number, text)."""
     p = Path(path)
     try:
         lines = p.read_text().splitlines()
@@ -283,14 +283,20 @@ def read_movingai_map(path: str | os.PathLike) -> np.ndarray:
         i += 1
     if i == len(lines):
         raise ScenarioError(f"{p}: not a MovingAI map (no 'map' line)")
-    rows = [ln.rstrip("\r") for ln in lines[i + 1 :] if ln.strip()]
-    grid = parse_grid(rows, str(p))
     try:
         H, W = int(header["height"]), int(header["width"])
     except (KeyError, ValueError):
         raise ScenarioError(f"{p}: header must give integer height and width") from None
+    rows = [(n + 1, ln.rstrip("\r")) for n, ln in enumerate(lines[i + 1 :], i + 1) if ln.strip()]
+    return H, W, rows
+
+
+def read_movingai_map(path: str | os.PathLike) -> np.ndarray:
+    """A MovingAI .map file -> bool[H, W]."""
+    H, W, rows = read_movingai_header(path)
+    grid = parse_grid([text for _, text in rows], str(path))
     if grid.shape != (H, W):
-        raise ScenarioError(f"{p}: header says {H}x{W} but the map is {grid.shape[0]}x{grid.shape[1]}")
+        raise ScenarioError(f"{path}: header says {H}x{W} but the map is {grid.shape[0]}x{grid.shape[1]}")
     return grid
 
 

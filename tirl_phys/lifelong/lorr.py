@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..json_config import check_keys, read_json
-from ..scenario import DEFAULT_CELL_SIZE, _components
+from ..scenario import DEFAULT_CELL_SIZE, _components, read_movingai_header
 from .tasks import DelayConfig, LifelongProblem, Task, TaskStream, pool_size
 
 MAP_FREE = frozenset(".GSE")
@@ -60,24 +60,7 @@ def _lines(path: Path) -> list[tuple[int, str]]:
 
 def read_map(path: Path) -> np.ndarray:
     """A LoRR / MovingAI map -> bool[H, W] obstacles (errors name the file and line)."""
-    try:
-        raw = path.read_text().splitlines()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-    header: dict[str, str] = {}
-    k = 0
-    while k < len(raw) and raw[k].strip().lower() != "map":
-        parts = raw[k].split()
-        if len(parts) == 2:
-            header[parts[0].lower()] = parts[1]
-        k += 1
-    if k == len(raw):
-        raise InputError(f"{path}: not a MovingAI map (no 'map' line)")
-    try:
-        H, W = int(header["height"]), int(header["width"])
-    except (KeyError, ValueError):
-        raise InputError(f"{path}: the header must give integer height and width") from None
-    rows = [(n + 1, ln.rstrip("\r")) for n, ln in enumerate(raw[k + 1 :], k + 1) if ln.strip()]
+    H, W, rows = read_movingai_header(path)
     if len(rows) != H:
         raise InputError(f"{path}: the header says height {H} but the map has {len(rows)} rows")
     obst = np.zeros((H, W), dtype=bool)
