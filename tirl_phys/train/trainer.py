@@ -680,9 +680,10 @@ class Trainer:
             self.stream.load_state_dict(s["stream"])
         if s.get("relabel_pool") is not None:
             self.relabel_pool = ds.ExpertSamples(**{k: np.asarray(v) for k, v in s["relabel_pool"].items()})
-            self.relabel_served = int(s["relabel_served"])
-            self.relabels_seen = int(s["relabels_seen"])
-            self.relabel_stats = list(s["relabel_stats"])
+            # checkpoints written before relabel accounting lack the counters: they start at zero
+            self.relabel_served = int(s.get("relabel_served", 0))
+            self.relabels_seen = int(s.get("relabels_seen", 0))
+            self.relabel_stats = list(s.get("relabel_stats", []))
         # RNG streams last: nothing above may draw from them
         self.rng.bit_generator.state = s["rng"]
         self.torch.set_rng_state(s["torch_rng"])
