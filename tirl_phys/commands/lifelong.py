@@ -16,6 +16,7 @@ from pathlib import Path
 from ..errors import InputError
 from ..lifelong import load_problem, make_solver, run_lifelong
 from ..lifelong.report import write_report
+from ..lifelong.run import GridSession
 from ..lifelong.solvers import PolicySolver
 from ..physics.fleet import resolve
 from ..physics.margins import Thresholds
@@ -52,8 +53,16 @@ def add_arguments(p) -> None:
         "--sim-hours",
         type=float,
         default=None,
-        help="plan this many hours at the nominal step time (the grid steps follow from it)",
+        help="without --physics: plan this many hours at the nominal step time; with --physics: extend the plan "
+        "until this many hours have been simulated (the robots then finish what is committed)",
     )
+    p.add_argument(
+        "--commit-horizon",
+        type=int,
+        default=None,
+        help="with --physics: extend the plan when the lowest robot is this many grid steps from its end (default 20)",
+    )
+    p.add_argument("--extend", type=int, default=None, help="with --physics: grid steps per extension (default 10)")
     p.add_argument("--physics", action="store_true", help="execute the plan on MuJoCo AGVs and audit the run")
     p.add_argument("--fleet", default="ideal", metavar="PRESET|FILE", help="fleet model (default ideal)")
     p.add_argument("--fleet-seed", type=int, default=0, help="seed of the fleet's per-robot draws (default 0)")
@@ -94,16 +103,20 @@ def run(args) -> int:
         solver = make_solver(args.solver, seed=args.seed)
     for f, v, w in problem.unmodelled:
         print(f"note: {problem.name}: {f} = {v} is not modelled: {w}")
-    result = run_lifelong(problem, solver, steps, record=args.physics, progress=True, desc=f"{problem.name}")
     out = Path(args.out)
     physical = None
     if args.physics:
-        from ..lifelong.physical import run_physical  # lazy: MuJoCo is imported only for --physics
+        from ..lifelong.physical import DEFAULT_COMMIT, DEFAULT_EXTEND, run_physical  # lazy: MuJoCo only for --physics
 
         fleet = resolve(args.fleet).sample(problem.team_size, args.fleet_seed)
-        physical = run_physical(
-            result,
+        hours = args.sim_hours
+        result, physical = run_physical(
+            GridSession(problem, solver, record=True),
             out,
+            steps=None if hours is not None else steps,
+            sim_seconds=None if hours is None else 3600.0 * hours,
+            commit=DEFAULT_COMMIT if args.commit_horizon is None else args.commit_horizon,
+            extend=DEFAULT_EXTEND if args.extend is None else args.extend,
             fleet=fleet,
             fleet_name=args.fleet,
             executor=args.executor,
@@ -111,6 +124,10 @@ def run(args) -> int:
             rerun=args.rerun,
             thresholds=Thresholds.load(args.thresholds),
         )
+    else:
+        if args.commit_horizon is not None or args.extend is not None:
+            raise InputError("--commit-horizon and --extend need --physics")
+        result = run_lifelong(problem, solver, steps, progress=True, desc=f"{problem.name}")
     rep = write_report(out, result, physical)
     line = (
         f"{rep['problem']}: {rep['solver']}, {rep['team_size']} robots, {rep['steps']} steps: "

@@ -23,14 +23,16 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_path
+from ..errors import InputError
 from ..frames import cell_to_world
-from ..physics.executors import ExecutorConfig, make_executor
+from ..physics.executors import ExecutorConfig
 from ..physics.motion import min_duration
 from ..physics.run import RECORDING, VIDEO, finish_run, marker_list, video_speed
 from ..plan import Plan
 from ..rules import action_between
 from ..scenario import Scenario
-from .run import LifelongRun
+from .extension import ExtendingAdgExecutor
+from .run import GridSession, LifelongRun
 
 ARRIVE_TOLERANCE = 0.2  # cells: a robot this close to a cell centre has reached it (straight runs do not stop)
 
@@ -132,10 +134,18 @@ def record_with_tasks(ex, trace, out: Path, reached: list, margins: list[dict]) 
         rec.disconnect()
 
 
+DEFAULT_COMMIT = 20  # grid steps: the lowest robot this far from the plan's end makes the planner extend it
+DEFAULT_EXTEND = 10  # grid steps added per extension
+
+
 def run_physical(
-    run: LifelongRun,
+    session: GridSession,
     out: Path,
     *,
+    steps: int | None = None,
+    sim_seconds: float | None = None,
+    commit: int = DEFAULT_COMMIT,
+    extend: int = DEFAULT_EXTEND,
     fleet=None,
     fleet_name: str = "ideal",
     executor: str = "adg",
@@ -143,14 +153,39 @@ def run_physical(
     rerun: bool = False,
     thresholds=None,
     progress: bool = True,
-) -> dict:
-    """Execute the recorded lifelong grid run on AGVs and audit it; the physics fields of report.json."""
-    sc, plan = lifelong_plan(run)
+) -> tuple[LifelongRun, dict]:
+    """Drive the lifelong plan on AGVs while the planner extends it, audit the run -> (the grid run, the physics
+    fields of report.json).  The planner stops after ``steps`` grid steps, or once ``sim_seconds`` of simulated
+    time have passed (the robots then finish what is committed)."""
+    if executor != "adg":
+        raise InputError(f"--executor {executor}: lifelong physics runs use adg")
+    if commit < 1 or extend < 1:
+        raise InputError(f"--commit-horizon and --extend must be >= 1, got {commit} and {extend}")
+    if steps is None and sim_seconds is None:
+        raise InputError("a physical lifelong run needs --steps or --sim-hours")
+    p = session.problem
+    first = session.advance(min(commit + extend, steps or (1 << 30)))
+    start = np.concatenate([p.starts[None].astype(np.int64), first])  # [T0+1, N, 2]
+    sc0 = Scenario(p.obstacles, p.starts, p.starts, p.cell_size, p.name, source=p.source)
+    ex = ExtendingAdgExecutor(sc0, None, None, fleet)
+    planning = {"cpu_s": 0.0}
+
+    def extender(k: int) -> np.ndarray | None:
+        left = k if steps is None else min(k, steps - session.steps)
+        if left <= 0 or (sim_seconds is not None and float(ex.data.time) >= sim_seconds):
+            return None
+        c0 = time.process_time()
+        new = session.advance(left)
+        planning["cpu_s"] += time.process_time() - c0
+        return new
+
     t0, c0 = time.perf_counter(), time.process_time()
-    ex = make_executor(executor, sc, None, fleet=fleet)
-    trace = ex.run(plan=plan, progress=progress)
-    reference = ex.reference(trace, plan=plan)
+    trace = ex.run_extending(start, extender, commit, extend, progress=progress)
+    plan = ex.full_plan
+    reference = plan
     cpu = time.process_time() - c0
+    run = session.result()
+    sc = ex.scenario
     timings = {"physics_s": time.perf_counter() - t0, "physics_cpu_s": cpu}
     res = finish_run(
         ex,
@@ -199,7 +234,8 @@ def run_physical(
     if rerun:
         record_with_tasks(ex, trace, out, reached, audit.get("margin_events", []))
     contacts = audit["contacts"]
-    return {
+    ext = trace.info["extension"]
+    return run, {
         "physics": True,
         "fleet": fleet_name,
         "executor": executor,
@@ -209,8 +245,15 @@ def run_physical(
         "plan_completed": bool(trace.success),
         "sim_seconds": round(float(trace.duration), 3),
         "physics_cpu_s": round(cpu, 3),
+        "planning_cpu_s": round(planning["cpu_s"], 3),
+        "commit_horizon": int(commit),
+        "extend_steps": int(extend),
+        "extensions": ext["extensions"],
+        "starved_robot_s": ext["starved_robot_s"],
+        "phase_robot_s": trace.info["phase_robot_s"],
         "physics_wall_s": round(timings["physics_s"], 3),
         "realtime_factor": round(float(trace.duration) / max(cpu, 1e-9), 3),
+        "realtime_factor_physics_only": round(float(trace.duration) / max(cpu - planning["cpu_s"], 1e-9), 3),
         "tasks_finished_physical": len(reached),
         "tasks_per_hour": round(tph, 2),
         "grid_tasks_per_hour": round(grid_tph, 2),

@@ -73,44 +73,70 @@ class LifelongRun:
         }
 
 
+class GridSession:
+    """A lifelong grid run that advances on demand: :meth:`advance` plans k more steps (the physical run extends
+    its plan this way while the robots drive), :meth:`result` is the :class:`LifelongRun` of the steps so far."""
+
+    def __init__(self, problem: LifelongProblem, solver, record: bool = False) -> None:
+        self.problem, self.solver = problem, solver
+        self.env = BatchLifelongEnv([problem], record=record)
+        solver.reset(self.env)
+        self.cpu: list[float] = []
+
+    @property
+    def steps(self) -> int:
+        return len(self.cpu)
+
+    def advance(self, k: int, bar=None) -> np.ndarray:
+        """Plan and commit ``k`` more grid steps -> the new configurations int[k, N, 2]."""
+        env, out = self.env, []
+        for _ in range(k):
+            c0 = time.process_time()
+            a = self.solver.act(env)
+            self.cpu.append(time.process_time() - c0)
+            env.step(a)
+            out.append(env.positions[0].copy())
+            if bar is not None:
+                bar.update(1)
+                if self.steps % 16 == 0:
+                    bar.set_postfix(goals_per_step=f"{env.throughput()[0]:.2f}")
+        return np.stack(out) if out else np.zeros((0, env.N, 2), dtype=np.int64)
+
+    def result(self) -> LifelongRun:
+        env, solver, steps = self.env, self.solver, self.steps
+        extra = {}
+        for key in ("replans", "fallbacks", "timeouts", "kept", "plan_cpu"):
+            if hasattr(solver, key):
+                extra[key] = round(float(getattr(solver, key)), 3) if key == "plan_cpu" else int(getattr(solver, key))
+        clock = env.delays[0]
+        record = env.record
+        return LifelongRun(
+            problem=self.problem,
+            solver=getattr(solver, "name", type(solver).__name__),
+            steps=steps,
+            errands_per_step=np.array([e[0] for e in env.errands_per_step], dtype=np.int64),
+            tasks_per_step=np.array([e[0] for e in env.tasks_per_step], dtype=np.int64),
+            cpu_per_step=np.array(self.cpu),
+            idle=env.idle[0].copy(),
+            waits=env.waits[0].copy(),
+            held=env.held_steps[0].copy(),
+            heat_waits=env.heat_waits[0].copy(),
+            heat_visits=env.heat_visits[0].copy(),
+            bounces=int(env.bounces[0]),
+            delay_events=0 if clock is None else clock.events,
+            history=np.stack([h[0] for h in env.history]) if record else None,
+            events=tuple((t, i, tid, k, cell, kind) for t, b, i, tid, k, cell, kind in env.events),
+            assigned=tuple((t, i, tid, e) for t, b, i, tid, e in env.assigned),
+            extra=extra,
+        )
+
+
 def run_lifelong(
     problem: LifelongProblem, solver, steps: int, record: bool = False, progress: bool = False, desc: str = "lifelong"
 ) -> LifelongRun:
     """Run ``solver`` (:mod:`.solvers`) for ``steps`` steps of the lifelong grid env."""
-    env = BatchLifelongEnv([problem], record=record)
-    solver.reset(env)
-    cpu = np.zeros(steps)
+    session = GridSession(problem, solver, record=record)
     bar = tqdm(total=steps, desc=desc, unit="step", disable=not progress, leave=False)
-    for t in range(steps):
-        c0 = time.process_time()
-        a = solver.act(env)
-        cpu[t] = time.process_time() - c0
-        env.step(a)
-        bar.update(1)
-        if progress and t % 16 == 0:
-            bar.set_postfix(goals_per_step=f"{env.throughput()[0]:.2f}")
+    session.advance(steps, bar if progress else None)
     bar.close()
-    extra = {}
-    for key in ("replans", "fallbacks", "plan_cpu"):
-        if hasattr(solver, key):
-            extra[key] = round(float(getattr(solver, key)), 3) if key == "plan_cpu" else int(getattr(solver, key))
-    clock = env.delays[0]
-    return LifelongRun(
-        problem=problem,
-        solver=getattr(solver, "name", type(solver).__name__),
-        steps=steps,
-        errands_per_step=np.array([e[0] for e in env.errands_per_step], dtype=np.int64),
-        tasks_per_step=np.array([e[0] for e in env.tasks_per_step], dtype=np.int64),
-        cpu_per_step=cpu,
-        idle=env.idle[0].copy(),
-        waits=env.waits[0].copy(),
-        held=env.held_steps[0].copy(),
-        heat_waits=env.heat_waits[0].copy(),
-        heat_visits=env.heat_visits[0].copy(),
-        bounces=int(env.bounces[0]),
-        delay_events=0 if clock is None else clock.events,
-        history=np.stack([h[0] for h in env.history]) if record else None,
-        events=tuple((t, i, tid, k, cell, kind) for t, b, i, tid, k, cell, kind in env.events),
-        assigned=tuple((t, i, tid, e) for t, b, i, tid, e in env.assigned),
-        extra=extra,
-    )
+    return session.result()

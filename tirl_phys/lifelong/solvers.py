@@ -196,17 +196,22 @@ class LacamSolver:
         horizon: int = DEFAULT_HORIZON,
         time_limit: float = LACAM_TIME_LIMIT,
         seed: int = 0,
+        keep: bool = True,
     ) -> None:
         if window < 0 or horizon < 1 or (window and horizon > window):
             raise InputError(f"lacam:W:H needs W >= 0 (0: no window), H >= 1 and H <= W, got W={window}, H={horizon}")
         self.window, self.horizon, self.time_limit, self.seed = window, horizon, time_limit, seed
+        self.keep = keep  # a replan past its limit goes on along the last plan found (not a bare PIBT step)
         self.name = f"lacam:{window}:{horizon}"
 
     def reset(self, env: BatchLifelongEnv) -> None:
         self.cores = [PibtCore(env.obstacles[b], env.N, self.seed + b) for b in range(env.B)]
         self.buffers: list[list[list[int]]] = [[] for _ in range(env.B)]
+        self.rests: list[list[list[int]]] = [[] for _ in range(env.B)]  # the last plan's steps past the commit
         self.replans = 0
         self.fallbacks = 0
+        self.kept = 0
+        self.timeouts = 0
         self.plan_cpu = 0.0
 
     def _targets(self, b: int, env: BatchLifelongEnv) -> np.ndarray:
@@ -234,11 +239,17 @@ class LacamSolver:
         self.plan_cpu += time.process_time() - c0
         self.replans += 1
         if res.plan is None:
+            self.timeouts += 1
+            rest = self.rests[b]
+            if self.keep and rest:  # the last plan is still a valid joint plan from here (we followed it)
+                self.kept += 1
+                return [rest.pop(0)]
             return None
         W = env.shape[1]
         pos = np.asarray(res.plan.positions, dtype=np.int64)  # [T+1, N, 2]
-        steps = [(p[:, 0] * W + p[:, 1]).tolist() for p in pos[1 : 1 + self.horizon]]
-        return steps or [(pos[0][:, 0] * W + pos[0][:, 1]).tolist()]
+        steps = [(p[:, 0] * W + p[:, 1]).tolist() for p in pos[1:]]
+        self.rests[b] = steps[self.horizon :]
+        return steps[: self.horizon] or [(pos[0][:, 0] * W + pos[0][:, 1]).tolist()]
 
     def act(self, env: BatchLifelongEnv) -> np.ndarray:
         W = env.shape[1]
@@ -258,6 +269,7 @@ class LacamSolver:
             if nxt is None or any(h and n != c for h, n, c in zip(held, nxt, cur)):
                 self.fallbacks += 1
                 buf.clear()  # the plan no longer holds: PIBT this step, replan at the next
+                self.rests[b].clear()
                 nxt = core.step(cur, held, age=False)
             out[b] = _actions(cur, nxt, W)
         return out
