@@ -3,13 +3,16 @@
 
     python scripts/validate_policies.py POLICY.pt [POLICY.pt ...] [--temperatures 0.1,0.15,0.2]
         [--sizes 40] [--agents 4,8,16,32,64] [--cases 60] [--seed 90210] [--greedy] [--shield pibt]
-        --out DIR [--json]
+        [--memory 0,3,6] --out DIR [--json]
 
 Every policy runs softmax at every temperature (and greedy with --greedy) on the same cases:
 ``random_suite(seed + 1000 * side + agents, side, agents, 0.3, cases)`` per (side, team size),
 sampling streams ``case_rng(seed, ...)`` per case as in ``tirl-phys eval``.  The choice per policy
 (its temperature) and over all policies follows :mod:`tirl_phys.train.selection` (solved cases,
 then solved at the largest team, then fewer steps, then the colder temperature / earlier policy).
+``--memory K,...``: each selection also runs under the own-memory decoding rule
+(:class:`tirl_phys.policy.memory_rule.OwnMemoryRule`: no step into a cell visited in the last K steps
+while another move is free; K = 0 is the plain selection).
 Writes DIR/validation.json and DIR/validation.md; prints the table.
 """
 
@@ -45,6 +48,7 @@ def main(argv=None) -> int:
     from tirl_phys.evaluate.episodes import policy_episodes
     from tirl_phys.generate import random_suite
     from tirl_phys.policy import load
+    from tirl_phys.policy.memory_rule import OwnMemoryRule
     from tirl_phys.policy.selection import ActionSelection
     from tirl_phys.train.selection import Outcome, choose
 
@@ -58,25 +62,38 @@ def main(argv=None) -> int:
     ap.add_argument("--greedy", action="store_true", help="also run argmax selection")
     ap.add_argument("--shield", default=None, choices=("pibt",), help="run under the PIBT collision shield")
     ap.add_argument("--shield-order", default="policy", choices=("policy", "heuristic", "first+heuristic"))
+    ap.add_argument(
+        "--memory", default="0", help="K,...: also run the own-memory rule over the last K steps (0: without it)"
+    )
     ap.add_argument("--out", required=True)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     temps, sizes, agents = _floats(args.temperatures), _ints(args.sizes), _ints(args.agents)
+    memories = _ints(args.memory)
+    if args.shield and any(memories):
+        ap.error("--memory and --shield do not combine (both decide from the joint state)")
     suites = {(s, n): random_suite(args.seed + 1000 * s + n, s, n, 0.3, args.cases) for s in sizes for n in agents}
     rows, cands_all = [], []
     t_start = time.process_time()
-    bar = tqdm(total=len(args.policies) * (len(temps) + args.greedy) * len(suites), desc="validation", unit="set")
+    bar = tqdm(
+        total=len(args.policies) * (len(temps) + args.greedy) * len(memories) * len(suites),
+        desc="validation",
+        unit="set",
+    )
     for path in args.policies:
         base = load(path)
         sels = [(f"T={T:g}", ActionSelection("softmax", T)) for T in temps]
         if args.greedy:
             sels.append(("greedy", ActionSelection("greedy")))
         cands = []
-        for label, sel in sels:
+        for (label0, sel), k in ((s, k) for s in sels for k in memories):
+            label = label0 if k == 0 else f"{label0}+memory{k}"
             pol = base.with_selection(
                 dataclasses.replace(base.selection, **{"mode": sel.mode, "temperature": sel.temperature})
             )
+            if k:
+                pol = OwnMemoryRule(pol, k)
             if args.shield:
                 from tirl_phys.shield import shielded
 
@@ -90,7 +107,7 @@ def main(argv=None) -> int:
                     pol,
                     limit,
                     seed=None if sel.mode == "greedy" else args.seed,
-                    deterministic=sel.mode == "greedy",
+                    deterministic=sel.mode == "greedy" and k == 0,  # the memory is state: no cycle stop
                 )
                 ok = [r for r in recs if r.success]
                 steps = float(np.mean([r.steps for r in ok])) if ok else None

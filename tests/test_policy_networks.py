@@ -23,7 +23,7 @@ def _inputs(B: int, seed: int = 0, channels: int = 6):
 
 
 def test_registry_names_and_configs():
-    assert network_names() == ("tirl", "tirl_p", "tirl_m", "tirl_pe", "res2", "dhc_cnn")
+    assert network_names() == ("tirl", "tirl_p", "tirl_m", "tirl_wide", "tirl_deep", "tirl_pe", "res2", "dhc_cnn")
     for name, entry in NETWORKS.items():
         net = build_network(name)
         assert net.name == name and isinstance(net, entry.cls)

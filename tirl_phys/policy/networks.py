@@ -22,6 +22,8 @@ Names (``NETWORKS``):
 - ``"tirl_m"``: TIRL-M (issue 18): TIRL with 8 more channels that a robot sees without any message: the last
   move of each robot in view (:func:`tirl_phys.observation.motion`) and its own goal's cost-to-go window
   (:func:`tirl_phys.observation.cost_to_go`).
+- ``"tirl_wide"`` / ``"tirl_deep"``: TIRL scaled up (issue 18's curve e): ~0.5M parameters (dim 128, depth 3) and
+  ~2M (dim 192, depth 5); the same inputs and maths, only the defaults of the config differ.
 - ``"tirl_pe"``: TIRL/PE ablation, identical but without positional embeddings.
 - ``"res2"``: Res-2 ablation, a ResNet-like CNN in place of the Transformer.
 - ``"dhc_cnn"``: DHC's observation encoder without its communication block and GRU
@@ -93,6 +95,35 @@ class TirlConfig:
         _check_positive(self, "dim", "depth", "heads", "ffn", "head_hidden", "pos_scale")
         if self.dim % self.heads:
             raise ValueError(f"TirlConfig.dim ({self.dim}) must be divisible by heads ({self.heads})")
+
+
+@dataclass(frozen=True)
+class TirlWideConfig(TirlConfig):
+    """TIRL-wide (issue 18 curve e): the TIRL Transformer at ~0.5M parameters (~4.7x TIRL's).
+
+    Twice the token width and one more block than TIRL (dim 128, depth 3, 8 heads of 16, FFN 384 = 3x dim, head
+    128): the width first, because at dim 64 every patch of 54 inputs is squeezed into 64 numbers.
+    """
+
+    dim: int = 128
+    depth: int = 3
+    heads: int = 8
+    ffn: int = 384
+    head_hidden: int = 128
+
+
+@dataclass(frozen=True)
+class TirlDeepConfig(TirlConfig):
+    """TIRL-deep (issue 18 curve e): wider and deeper, ~2M parameters (the size of MAPF-GPT's smallest good model).
+
+    dim 192, depth 5, 8 heads of 24, FFN 576 (3x dim), head 192.
+    """
+
+    dim: int = 192
+    depth: int = 5
+    heads: int = 8
+    ffn: int = 576
+    head_hidden: int = 192
 
 
 @dataclass(frozen=True)
@@ -271,6 +302,24 @@ class TirlNet(QNetwork):
         return self.head(self.ln_f(x[:, 0]))  # [B, 5]
 
 
+class TirlWideNet(TirlNet):
+    """TIRL-wide: the TIRL network with :class:`TirlWideConfig`'s defaults (~0.5M parameters)."""
+
+    name = "tirl_wide"
+
+    def __init__(self, config: TirlConfig | None = None) -> None:
+        super().__init__(config or TirlWideConfig())
+
+
+class TirlDeepNet(TirlNet):
+    """TIRL-deep: the TIRL network with :class:`TirlDeepConfig`'s defaults (~2M parameters)."""
+
+    name = "tirl_deep"
+
+    def __init__(self, config: TirlConfig | None = None) -> None:
+        super().__init__(config or TirlDeepConfig())
+
+
 class TirlPeNet(TirlNet):
     """TIRL/PE ablation: TIRL without positional embeddings (the patches become an unordered set)."""
 
@@ -390,6 +439,10 @@ NETWORKS: dict[str, NetworkEntry] = {
             TirlConfig,
             "TIRL-M: TIRL + the last move of every robot in view and its own cost-to-go window (14 channels)",
         ),
+        NetworkEntry(
+            "tirl_wide", TirlWideNet, TirlWideConfig, "TIRL-wide: TIRL at ~0.5M parameters (dim 128, depth 3)"
+        ),
+        NetworkEntry("tirl_deep", TirlDeepNet, TirlDeepConfig, "TIRL-deep: TIRL at ~2M parameters (dim 192, depth 5)"),
         NetworkEntry("tirl_pe", TirlPeNet, TirlConfig, "TIRL/PE ablation: TIRL without positional embeddings"),
         NetworkEntry("res2", Res2Net, Res2Config, "Res-2 ablation: ResNet-like CNN in place of the Transformer"),
         NetworkEntry("dhc_cnn", DhcCnnNet, DhcCnnConfig, "DHC-style CNN without communication (dueling head)"),
@@ -465,9 +518,13 @@ __all__ = [
     "Res2Config",
     "Res2Net",
     "TirlConfig",
+    "TirlDeepConfig",
+    "TirlDeepNet",
     "TirlNet",
     "TirlMNet",
     "TirlPeNet",
+    "TirlWideConfig",
+    "TirlWideNet",
     "build_network",
     "config_dict",
     "count_parameters",
