@@ -42,6 +42,15 @@ HELP = "Monte-Carlo validation on an uncertain fleet: N runs over fleet seeds pe
 #: the robots themselves (no plan, no --executor: ORCA is its own executor)
 SOLVERS = solver_choices(executors=True)
 
+
+class SolverChoices(tuple):
+    """The planners (listed and shown as the choices) that also admit ``lacam:W:H``, rolling-horizon LaCAM for a
+    lifelong PROBLEM (checked by the lifelong solver parser; a one-shot scenario refuses it in :func:`build`)."""
+
+    def __contains__(self, value) -> bool:
+        return tuple.__contains__(self, value) or (isinstance(value, str) and value.startswith("lacam:"))
+
+
 MAX_RUNS = 100_000  # --runs per case and executor (1e5 runs of ~1 s each is already a day on 2 cores)
 
 
@@ -54,7 +63,10 @@ def add_arguments(p) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--policy", metavar="CKPT", help="policy checkpoint, executed closed loop")
     src.add_argument(
-        "--solver", choices=SOLVERS, help="planner whose plan is executed, or orca (ORCA on the AGVs; its own executor)"
+        "--solver",
+        choices=SolverChoices(SOLVERS),
+        help="planner whose plan is executed, or orca (ORCA on the AGVs; its own executor); for a lifelong PROBLEM "
+        "pibt or lacam[:W:H] (rolling-horizon LaCAM)",
     )
     src.add_argument("--plan", metavar="FILE", help="a saved plan.json to execute (single scenario only)")
     p.add_argument(
@@ -90,13 +102,66 @@ def add_arguments(p) -> None:
     p.add_argument("--no-video", action="store_true", help="keep the worst run without its video (no OpenGL)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_safety_options(p)
+    life = p.add_argument_group("lifelong PROBLEM (a LoRR JSON, pogema-lifelong:... or warehouse-lifelong:...)")
+    life.add_argument("--steps", type=int, default=None, help="grid steps per run (default 256)")
+    life.add_argument("--sim-hours", type=float, default=None, help="instead of --steps: simulated hours per run")
+    life.add_argument("--commit-horizon", type=int, default=None, help="extend the plan this many steps before its end")
+    life.add_argument("--extend", type=int, default=None, help="grid steps per extension (default 10)")
+    life.add_argument("--shield", choices=("pibt",), default=None, help="run the policy under the PIBT shield")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+
+
+LIFELONG_ONLY = ("steps", "sim_hours", "commit_horizon", "extend", "shield")
+
+
+def build_lifelong(args):
+    """A lifelong PROBLEM: -> the campaign (Monte-Carlo over fleet seeds of physical lifelong runs)."""
+    from ..lifelong.campaign import LifelongCampaign  # lazy: the lifelong stack only for a lifelong PROBLEM
+    from ..lifelong.physical import DEFAULT_COMMIT, DEFAULT_EXTEND  # lazy: as above
+
+    if args.plan or args.suite:
+        raise InputError("a lifelong PROBLEM is planned as the robots drive: no --plan, no --suite")
+    if parse_executors(args.executor) != ["adg"]:
+        raise InputError(f"--executor {args.executor}: lifelong runs use adg")
+    if args.resume or args.ray is not None:
+        raise InputError("--resume and --ray are not available for a lifelong PROBLEM (use --workers)")
+    if args.steps is not None and args.sim_hours is not None:
+        raise InputError("give --steps or --sim-hours, not both")
+    if args.sim_hours is not None and args.sim_hours <= 0:
+        raise InputError("--sim-hours must be positive")
+    if args.shield and not args.policy:
+        raise InputError("--shield needs --policy CKPT")
+    if args.policy and not Path(args.policy).is_file():
+        raise InputError(f"policy file {args.policy} not found")
+    steps = (256 if args.steps is None else args.steps) if args.sim_hours is None else None
+    if steps is not None and steps < 1:
+        raise InputError(f"--steps must be >= 1, got {steps}")
+    return LifelongCampaign(
+        problem=args.scenario,
+        solver=args.solver,
+        policy=str(Path(args.policy)) if args.policy else None,
+        shield=args.shield,
+        steps=steps,
+        sim_seconds=None if args.sim_hours is None else 3600.0 * args.sim_hours,
+        commit=DEFAULT_COMMIT if args.commit_horizon is None else args.commit_horizon,
+        extend=DEFAULT_EXTEND if args.extend is None else args.extend,
+        fleet=args.fleet,
+        runs=args.runs,
+        seed=args.seed,
+        solver_seed=args.policy_seed,
+        thresholds=args.thresholds,
+    )
 
 
 def build(args):
     """Parse and check everything (no file written): -> (jobs, config)."""
     executors = parse_executors(args.executor)
     solver = args.solver
+    if solver is not None and solver not in SOLVERS:
+        raise InputError(f"--solver {solver}: unknown planner (known: {', '.join(SOLVERS)})")
+    for name in LIFELONG_ONLY:
+        if getattr(args, name, None) is not None:
+            raise InputError(f"--{name.replace('_', '-')} is for a lifelong PROBLEM")
     if solver in EXECUTOR_ALIASES:  # --solver orca is --executor orca: it finds its own paths, no plan
         executors, solver = [solver], None
     if args.workers <= 0:
@@ -145,7 +210,23 @@ def build(args):
     )
 
 
+def run_lifelong(args) -> int:
+    from ..lifelong.campaign import run_lifelong_campaign, summary_lines  # lazy: as in build_lifelong
+
+    campaign = build_lifelong(args)
+    out = Path(args.out)
+    report = run_lifelong_campaign(campaign, out, workers=args.workers, progress=not args.no_progress)
+    for line in summary_lines(report):
+        print(line)
+    print(f"wrote {out}/ (report.json, report.md, tasks_per_hour.png, runs/)")
+    return 0 if report["ok"] else 1
+
+
 def run(args) -> int:
+    from ..lifelong.campaign import is_lifelong_problem  # lazy: the lifelong stack only when needed
+
+    if is_lifelong_problem(args.scenario):
+        return run_lifelong(args)
     jobs, config = build(args)
     out = Path(args.out)
     progress = not args.no_progress
