@@ -227,6 +227,26 @@ def test_odometry_learns_a_three_percent_tyre_error_in_a_few_cells():
     assert np.abs(odo._r[0] / r0 - 1).max() < 0.005  # from 3% to under 0.5%
 
 
+def test_gyro_heading_keeps_a_per_wheel_tyre_error_from_bending_the_estimate():
+    """Left tyre 5% larger than the odometry believes, right one exact, no floor codes: the wheels' difference
+    bends the estimated heading by 0.05 x 0.5 / 0.16 = 0.156 rad per cell; the gyro's heading does not bend."""
+    r0, track, cell = 0.04, 0.16, 0.5
+    bent = {}
+    for gyro in (False, True):
+        odo = Odometry(np.zeros((1, 3)), r0, track, np.array([[0.05, 0.0]]), 0.0, 0.0, (0.0, 0.0), cell, (1, 40),
+                       np.random.default_rng(0))  # fmt: skip
+        odo.gyro = gyro
+        x, phi, step = 0.25, 0.0, 0.005
+        odo.update(np.array([[x, 0.25, 0.0]]), np.array([[phi, phi]]))
+        for _ in range(int(cell / step)):  # one cell, truly straight
+            x += step
+            phi += step / r0
+            odo.update(np.array([[x, 0.25, 0.0]]), np.array([[phi, phi]]))
+        bent[gyro] = abs(float(odo.pose[0, 2]))
+    assert bent[False] == pytest.approx(0.05 * cell / track, rel=0.02)
+    assert bent[True] < 1e-3  # bias 0.01 deg/s and white noise over 1 s: well under a milliradian
+
+
 def test_predict_pose_integrates_the_pending_commands():
     pose = np.zeros((2, 3))
     pending = np.tile(np.array([[10.0, 10.0]]), (3, 2, 1))  # [L=3, N=2, 2] 10 rad/s * 0.04 m = 0.4 m/s straight

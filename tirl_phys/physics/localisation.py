@@ -7,7 +7,10 @@ float[N, 3] (x, y, yaw) the controller, the cell mapping and the dependency chec
   reads).  Each increment is scaled by the robot's wheel radius error (a worn or loaded tyre: a
   systematic drift) and gets Gaussian encoder noise proportional to it; the unicycle model integrates
   them (midpoint rule).  Within ``code_radius`` of a cell centre a downward camera reads the floor code
-  there (Kiva-style): the estimate is reset to the true pose plus reading noise.
+  there (Kiva-style): the estimate is reset to the true pose plus reading noise.  With ``gyro`` on (the
+  safety layer turns it on, as it turns on ``calibrate``) the heading increments come from a yaw-rate gyro
+  (a MEMS IMU, as on the QR-code + inertial navigation AGVs) instead of the wheels' difference, so a tyre
+  error that differs between the two wheels no longer bends the estimated path.
 - :class:`GaussianPose`: truth plus i.i.d. noise every period (a generic external localisation).
 """
 
@@ -16,6 +19,13 @@ from __future__ import annotations
 import numpy as np
 
 from .control import wrap_angle
+
+#: The yaw-rate gyro (Bosch BMI088, data sheet BST-BMI088-DS001: output noise density 0.014 deg/s/sqrt(Hz)).
+#: Its turn-on bias is removed by the standstill (zero-rate) calibration every AGV runs before it moves; the
+#: residual bias per robot is drawn with GYRO_BIAS sigma, 0.01 deg/s (36 deg/h, 18x the data sheet's 2 deg/h
+#: bias instability: margin for temperature and the calibration's own noise).
+GYRO_NOISE_DENSITY = float(np.radians(0.014))  # rad/s/sqrt(Hz)
+GYRO_BIAS = float(np.radians(0.01))  # rad/s
 
 
 class Odometry:
@@ -40,6 +50,10 @@ class Odometry:
         self.code_read = np.zeros(N, dtype=bool)  # a code read in the last update
         self.calibrate = False  # re-estimate each wheel's radius from code-to-code distances (self_calibrate)
         self.calibrations = np.zeros(N, dtype=np.int64)
+        self.gyro = False  # heading increments from a yaw-rate gyro, not the wheels' difference (set by the layer)
+        self._gyro_bias = None  # float[N] rad/s, drawn on the gyro's first use (off: the rng is not touched)
+        self._last_yaw = None
+        self.control_dt = 0.01  # s between updates (the layer sets the executor's)
         self._counts = np.zeros((N, 2))  # encoder counts (rad, as measured) since the last code reading
         self._anchor = self.pose.copy()  # the last code reading
 
@@ -47,6 +61,7 @@ class Odometry:
         """true_pose float[N, 3]; wheel_angles float[N, 2] (left, right hinge angles, rad)."""
         if self._last is None:
             self._last = wheel_angles.copy()
+            self._last_yaw = true_pose[:, 2].copy()
             return
         dphi = wheel_angles - self._last  # [N, 2]
         self._last = wheel_angles.copy()
@@ -56,7 +71,11 @@ class Odometry:
         self._counts += measured / self._r
         ds = 0.5 * (measured[:, 0] + measured[:, 1])
         self.since_code += np.abs(ds)
-        dth = (measured[:, 1] - measured[:, 0]) / self._track
+        if self.gyro:
+            dth = self._gyro_increment(true_pose[:, 2])
+        else:
+            dth = (measured[:, 1] - measured[:, 0]) / self._track
+            self._last_yaw = true_pose[:, 2].copy()
         mid = self.pose[:, 2] + 0.5 * dth
         self.pose[:, 0] += ds * np.cos(mid)
         self.pose[:, 1] += ds * np.sin(mid)
@@ -80,6 +99,17 @@ class Odometry:
                 self._calibrate(seen)
             self._anchor[seen] = self.pose[seen]
             self._counts[seen] = 0.0
+
+    def _gyro_increment(self, yaw: np.ndarray) -> np.ndarray:
+        """The gyro's heading increment float[N] (rad) over the last period: the true turn plus the residual bias
+        and the white rate noise integrated over ``control_dt`` (the executor's control period, set by the layer)."""
+        n = len(yaw)
+        if self._gyro_bias is None:
+            self._gyro_bias = GYRO_BIAS * self._rng.standard_normal(n)
+        true = wrap_angle(yaw - self._last_yaw)
+        self._last_yaw = yaw.copy()
+        dt = self.control_dt
+        return true + self._gyro_bias * dt + GYRO_NOISE_DENSITY * np.sqrt(dt) * self._rng.standard_normal(n)
 
     def _calibrate(self, seen: np.ndarray) -> None:
         """Code-to-code odometry calibration: from the previous code reading to this one the robot drove the

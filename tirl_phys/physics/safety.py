@@ -392,6 +392,8 @@ class SafetyLayer:
         est = getattr(self.ex, "_estimator", None)  # made by the executor's reset, which calls this again
         if self.enabled and est is not None and hasattr(est, "calibrate"):
             est.calibrate = True  # odometry self-calibration from code-to-code distances
+            est.gyro = True  # heading from the IMU's yaw-rate gyro (QR code + inertial navigation)
+            est.control_dt = self.dt
 
     # ------------------------------------------------------------------ per control period
     def control_period(self, sensed: np.ndarray, ref: np.ndarray, vel: np.ndarray) -> np.ndarray:
