@@ -1,16 +1,18 @@
 """Physical lifelong runs: the AGVs drive a lifelong grid plan through the ADG executor, audited over the whole run.
 
-The lifelong solver plans on the grid (goals replaced on arrival) and commits its steps; the executor runs the
-committed plan's Action Dependency Graph, so no robot waits for a global barrier: each robot starts its next
-move as soon as the robots it depends on have cleared the cell.  Our grid solvers do not react to the robots'
-physical timing (they plan in grid steps), so committing the whole plan up front builds the same graph as
-extending it every H steps while the robots drive (the graph of a plan prefix is the prefix of the graph: a
-move's dependencies lie in earlier steps); the plan is computed before the robots start.
+The lifelong solver plans on the grid (goals replaced on arrival) and commits its steps; the robots drive the
+committed plan's Action Dependency Graph, so no robot waits for a global barrier: each starts its next move as soon
+as the robots it depends on have cleared the cell.  The plan is extended while they drive
+(:mod:`.extension`): when the lowest robot is ``commit`` grid steps from the plan's end, the planner plans
+``extend`` more steps from the committed future configuration (the plan's last) and the graph gets the new moves
+appended.  With ``sim_seconds`` the planner stops once that much time has been simulated and the robots finish
+what is committed.
 
 Tasks per hour: a task counts when its robot physically reaches its last errand cell (the time its move into
 that cell ends, read from the trace), divided by the simulated time.  The grid's prediction for the same run:
 tasks per grid step x steps per hour at the nominal step time (one cell move of the fleet's nominal limits,
-time-optimal and rest to rest).
+time-optimal and rest to rest).  Where the difference goes: ``phase_robot_s`` (robot-seconds turning, waiting at
+a dependency gate, moving, settling, delayed by the fleet, starved of committed moves).
 """
 
 from __future__ import annotations
