@@ -13,8 +13,10 @@ them (planners must cause no bounce; the env counts any).
   towards it: conflicts are resolved only inside the window, as RHCR does; W=0 plans to the goals themselves),
   commit the first H steps, replan.  Two robots with one target (POGEMA's goals may coincide; an idle robot's
   goal is its cell): the nearer keeps it, the other is sent to the nearest cell no one targets.  When LaCAM
-  finds no plan within its time limit, or a delay holds a robot the plan moves, that step is a PIBT step and
-  the next one replans.
+  finds no plan within its time limit, the robots go on along the last plan found (it is still a valid joint
+  plan from here: they have followed it step for step, and its robots that got new goals wait on their old
+  ones), the next step replans; only when that plan is used up, or a delay holds a robot the plan moves, is the
+  step a PIBT step.
 - ``policy``: a learned policy (any PolicyLike: ``tirl-phys`` checkpoints, optionally under the PIBT shield)
   closed loop on observations whose heuristic channels follow each robot's current goal; nothing retrained.
   The shield's priorities drop back to the tie-break on arrival, as PIBT's.
