@@ -99,3 +99,18 @@ def test_physical_run_stops_extending_at_the_simulated_time(tmp_path):
     # the planner stopped once 20 s were simulated: the robots then drove at most the committed steps
     assert 20.0 <= phys["sim_seconds"] < 20.0 + 6 * 1.7 * 3
     assert run.steps < 40
+
+
+@pytest.mark.parametrize(
+    "extra,message",
+    [
+        (["--commit-horizon", "3"], "--commit-horizon and --extend need --physics"),
+        (["--physics", "--commit-horizon", "0"], "must be >= 1"),
+        (["--physics", "--extend", "-1"], "must be >= 1"),
+    ],
+)
+def test_extension_options_bad_input_exit_2(tmp_path, capsys, extra, message):
+    from tirl_phys.cli import main
+
+    rc = main(["lifelong", "pogema-lifelong:8:3:0:0.0", "--solver", "pibt", "--out", str(tmp_path / "o"), *extra])
+    assert rc == 2 and message in capsys.readouterr().err
