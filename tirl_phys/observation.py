@@ -22,8 +22,9 @@ Border padding (outside the map):
 - ``"free"``: DHC's behaviour, 0 in every channel (the border looks like free space).
 
 Speed: the static part of every agent's view (obstacles and its 4 heuristic
-channels) is laid out once per episode so that a step copies whole window rows;
-no per-agent Python loop (see :class:`BatchObserver`).
+channels) is packed once per episode, one byte per cell, so that a step copies whole
+window rows and splits the bits eight cells at a time; no per-agent Python loop
+(see :class:`BatchObserver`).
 """
 
 from __future__ import annotations
@@ -38,7 +39,9 @@ RADIUS = FOV // 2
 CHANNELS = 6
 RANK_CHANNEL = "outranking_agents"  # name of the right-of-way channel (tirl_p's 7th)
 BORDERS = ("wall", "free")
-_STATIC = 5  # static channels per cell: obstacle + 4 heuristic
+_OBSTACLE_BIT = 2  # bit 1 of a packed cell (field channel 1)
+_SHIFTS = np.arange(CHANNELS, dtype=np.uint64)[:, None]  # [6, 1]: field channel k is bit k of a packed cell
+_LOW_BITS = np.uint64(0x0101010101010101)  # the lowest bit of each of the 8 bytes of a uint64
 
 
 def heuristic_bits(obstacles: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -58,24 +61,55 @@ def heuristic_bits(obstacles: np.ndarray, goals: np.ndarray) -> np.ndarray:
     return bits
 
 
+def _window_rows(flat: np.ndarray) -> np.ndarray:
+    """flat uint8[G] -> void9[G - 8]: element k is the 9 bytes flat[k:k+9] (a view, no copy).
+
+    Gathering one 9-byte element per window row is several times faster than a 2-D strided gather of 9 bytes.
+    """
+    return np.ndarray(shape=(flat.size - FOV + 1,), dtype=np.dtype((np.void, FOV)), buffer=flat, strides=(1,))
+
+
+class _LegacyStatic:
+    """Write-through stand-in for the old cell-major ``uint8[B, N, Hp, Wp, 5]`` static layers.
+
+    ``obs._static[b, robots, rows, cols, ch] = bits`` (ch 0 obstacle, 1-4 heuristic up/down/left/right) sets
+    bit ``ch + 1`` of the packed code, so code written against the old layout keeps working
+    (:meth:`BatchObserver.retarget` is the direct way).
+    """
+
+    def __init__(self, code: np.ndarray) -> None:
+        self._code = code  # uint8[B, N, Hp, Wp]
+
+    def __setitem__(self, key, value) -> None:
+        *cells, ch = key
+        bit = np.uint8(1 << (int(ch) + 1))
+        old = self._code[tuple(cells)]
+        self._code[tuple(cells)] = np.where(np.asarray(value) != 0, old | bit, old & ~bit)
+
+    def __getitem__(self, key) -> np.ndarray:
+        *cells, ch = key
+        return (self._code[tuple(cells)] >> (int(ch) + 1)) & 1
+
+
 class BatchObserver:
     """Builds observations for B scenarios x N agents sharing one map shape.
 
     ``reset(obstacles [B,H,W], goals [B,N,2])`` packs the static layers;
     ``__call__(positions [B,N,2])`` returns bool[B, N, 6, 9, 9].
 
-    Layout (why it is fast): the static layers are stored cell-major,
-    ``uint8[B, N, Hp, Wp, 5]`` (obstacle + 4 heuristic channels), so one window
-    row of one agent (9 cells x 5 channels) is 45 contiguous bytes.  A strided
-    view turns "the 45 bytes starting at cell k" into row k of a 2-D array, and a
-    step gathers 9 such rows per agent instead of 405 single bytes.
+    Layout (why it is fast): every cell of every agent's padded map is one byte, ``uint8[B, N, Hp, Wp]``,
+    whose bit k is field channel k: bit 0 (other agents) is left free, bit 1 obstacle, bits 2-5 the heuristic
+    of the agent's own goal.  A step gathers 9 window rows of 9 bytes per agent (one 9-byte element each, see
+    :func:`_window_rows`), ORs in the same rows of a per-map layer that holds a 1 where a robot stands, and
+    splits the bits into the six channels eight cells at a time (uint64 shifts and masks), then lays the
+    channels out agent-major with one copy of 81-byte rows.  Buffers are allocated once per reset.
     """
 
     def __init__(self, border: str = "wall") -> None:
         if border not in BORDERS:
             raise ValueError(f"border must be one of {BORDERS}, got {border!r}")
         self.border = border
-        self._static: np.ndarray | None = None
+        self._code: np.ndarray | None = None
 
     def reset(self, obstacles: np.ndarray, goals: np.ndarray) -> None:
         obstacles = np.asarray(obstacles, dtype=bool)
@@ -83,29 +117,45 @@ class BatchObserver:
         B, H, W = obstacles.shape
         N = goals.shape[1]
         Hp, Wp = H + 2 * RADIUS, W + 2 * RADIUS
-        static = np.zeros((B, N, Hp, Wp, _STATIC), dtype=np.uint8)
-        if self.border == "wall":
-            static[..., 0] = 1  # outside the map is an obstacle; the interior is overwritten below
+        # outside the map: an obstacle ("wall") or nothing ("free"); the interior is overwritten below
+        code = np.full((B, N, Hp, Wp), _OBSTACLE_BIT if self.border == "wall" else 0, dtype=np.uint8)
         for b in range(B):
             hb = heuristic_bits(obstacles[b], goals[b])  # uint8[N, H, W]
-            inner = static[b, :, RADIUS:-RADIUS, RADIUS:-RADIUS]  # [N, H, W, 5]
-            inner[..., 0] = obstacles[b]
-            for d in range(4):
-                inner[..., 1 + d] = (hb >> d) & 1
-        flat = static.reshape(-1)
-        cells = B * N * Hp * Wp
-        # rows[k] = the 9 cells x 5 channels starting at cell k (a view, no copy)
-        self._rows = np.lib.stride_tricks.as_strided(
-            flat, shape=(cells - FOV + 1, FOV * _STATIC), strides=(_STATIC, 1), writeable=False
-        )
-        self._static = static
+            code[b, :, RADIUS:-RADIUS, RADIUS:-RADIUS] = (hb << 2) | (obstacles[b].astype(np.uint8) << 1)
+        self._code = code
+        self._code_rows = _window_rows(code.reshape(-1))
+        P = Hp * Wp
+        self._layer = np.zeros(B * P, dtype=np.uint8)  # 1 where a robot stands (per map), 0 between calls
+        self._layer_rows = _window_rows(self._layer)
+        row_off = np.arange(FOV, dtype=np.int64) * Wp  # [9]
+        self._code_idx = np.arange(B * N, dtype=np.int64).reshape(B, N, 1) * P + row_off  # [B, N, 9]
+        self._layer_idx = np.arange(B, dtype=np.int64).reshape(B, 1, 1) * P + row_off  # [B, 1, 9]
+        self._centre = (np.arange(B, dtype=np.int64) * P)[:, None] + RADIUS * Wp + RADIUS  # [B, 1]
+        self._idx = np.empty((B, N, FOV), dtype=np.int64)
+        cells = B * N * FOV * FOV
+        self._words = np.zeros(-(-cells // 8) * 8, dtype=np.uint8)  # the code windows padded to whole uint64s
+        self._split = np.empty((CHANNELS, len(self._words) // 8), dtype=np.uint64)  # [6, ceil(cells / 8)]
         self._shape = (B, N, H, W, Hp, Wp)
         self._obstacles, self._goals, self._dist = obstacles, goals, None
-        self._row_off = np.arange(FOV, dtype=np.int64) * Wp  # [9]
-        self._agent_layer = np.zeros(B * Hp * Wp, dtype=np.uint8)
-        self._agent_rows = np.lib.stride_tricks.as_strided(
-            self._agent_layer, shape=(B * Hp * Wp - FOV + 1, FOV), strides=(1, 1), writeable=False
-        )
+
+    @property
+    def _static(self) -> _LegacyStatic:
+        return _LegacyStatic(self._code)
+
+    def retarget(self, obstacles: np.ndarray, b: int, robots: np.ndarray, goals: np.ndarray) -> None:
+        """New goals for some robots of scenario b: obstacles bool[H, W]; robots int[k]; goals int[k, 2].
+
+        Rewrites only those robots' heuristic bits (lifelong operation); the cost-to-go cache is dropped.
+        """
+        robots = np.asarray(robots, dtype=np.int64)
+        if len(robots) == 0:
+            return
+        hb = heuristic_bits(obstacles, goals)  # uint8[k, H, W]
+        inner = self._code[b, robots, RADIUS:-RADIUS, RADIUS:-RADIUS]  # [k, H, W] (a copy)
+        self._code[b, robots, RADIUS:-RADIUS, RADIUS:-RADIUS] = (inner & _OBSTACLE_BIT) | (hb << 2)
+        self._goals = self._goals.copy()
+        self._goals[b, robots] = goals
+        self._dist = None
 
     def padded_distances(self) -> np.ndarray:
         """int32[B, N, Hp, Wp]: BFS distance to each agent's goal, -1 outside / on obstacles / cut off (cached).
@@ -124,28 +174,31 @@ class BatchObserver:
         return self._dist
 
     def __call__(self, positions: np.ndarray) -> np.ndarray:
-        if self._static is None:
+        if self._code is None:
             raise RuntimeError("BatchObserver.reset must be called first")
         B, N, H, W, Hp, Wp = self._shape
         positions = np.asarray(positions, dtype=np.int64)
-        r, c = positions[..., 0], positions[..., 1]  # [B, N]
         # window top-left in padded coordinates is (r, c) because of the RADIUS offset
-        corner = r * Wp + c  # [B, N]
-        agent_base = (np.arange(B * N, dtype=np.int64) * (Hp * Wp)).reshape(B, N)
-        s = self._rows[(agent_base + corner)[..., None] + self._row_off]  # uint8[B, N, 9, 9*5]
-
-        layer = self._agent_layer
-        map_base = (np.arange(B, dtype=np.int64) * (Hp * Wp))[:, None]  # [B, 1]
-        centre = map_base + (r + RADIUS) * Wp + (c + RADIUS)  # [B, N]
-        layer[centre] = 1
-        a = self._agent_rows[(map_base + corner)[..., None] + self._row_off]  # uint8[B, N, 9, 9]
-        layer[centre] = 0  # leave the buffer clean for the next call
-
-        out = np.empty((B, N, CHANNELS, FOV, FOV), dtype=np.uint8)
-        out[:, :, 0] = a
-        out[:, :, 0, RADIUS, RADIUS] = 0  # the agent itself is not an "other agent"
-        out[:, :, 1:] = s.reshape(B, N, FOV, FOV, _STATIC).transpose(0, 1, 4, 2, 3)
-        return out.view(bool)
+        corner = positions[..., 0] * Wp + positions[..., 1]  # [B, N]
+        c3 = corner[..., None]
+        code = self._code_rows[np.add(self._code_idx, c3, out=self._idx)].view(np.uint8)  # [B, N, 81]
+        centre = self._centre + corner  # [B, N]: each robot's cell in the per-map layer
+        self._layer[centre] = 1
+        code |= self._layer_rows[np.add(self._layer_idx, c3, out=self._idx)].view(np.uint8)
+        self._layer[centre] = 0  # leave the layer clean for the next call
+        code[:, :, RADIUS * FOV + RADIUS] &= np.uint8(0xFE)  # the agent itself is not an "other agent"
+        cells = B * N * FOV * FOV
+        if cells % 8:  # pad to whole uint64s
+            self._words[:cells] = code.reshape(-1)
+            words = self._words.view(np.uint64)
+        else:
+            words = code.reshape(-1).view(np.uint64)
+        split = self._split
+        np.right_shift(words, _SHIFTS, out=split)  # byte j of split[k] holds bit k of cell j ...
+        np.bitwise_and(split, _LOW_BITS, out=split)  # ... in its lowest bit only
+        out = np.empty((B, N, CHANNELS, FOV * FOV), dtype=np.uint8)
+        out[...] = split.view(np.uint8)[:, :cells].reshape(CHANNELS, B, N, FOV * FOV).transpose(1, 2, 0, 3)
+        return out.reshape(B, N, CHANNELS, FOV, FOV).view(bool)
 
 
 def outranking(positions: np.ndarray) -> np.ndarray:

@@ -20,6 +20,7 @@ agent's reward is +3 and the episode is done.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,6 +30,9 @@ NUM_ACTIONS = 5
 ACTION_NAMES = ("stay", "up", "down", "left", "right")
 # [action] -> (d_row, d_col)
 MOVES = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]], dtype=np.int64)
+_D_ROW, _D_COL = MOVES[:, 0].copy(), MOVES[:, 1].copy()  # [action] -> d_row / d_col (contiguous)
+_SCRATCH = threading.local()  # step_batch's cell table, one per thread
+_TABLE_CELLS = 1 << 22  # at most this many table entries (32 MB); beyond, the cells in use are numbered
 
 
 @dataclass(frozen=True)
@@ -73,6 +77,14 @@ def action_between(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     return out
 
 
+def _scratch(size: int) -> np.ndarray:
+    """int64[>= size] of this thread, reused across calls; its contents are garbage (every read is checked)."""
+    buf = getattr(_SCRATCH, "buf", None)
+    if buf is None or buf.size < size:
+        buf = _SCRATCH.buf = np.empty(size, dtype=np.int64)
+    return buf
+
+
 def step_batch(
     obstacles: np.ndarray,
     positions: np.ndarray,
@@ -84,86 +96,96 @@ def step_batch(
 
     obstacles bool[B, H, W] (or [H, W], shared), positions int[B, N, 2],
     goals int[B, N, 2], actions int[B, N].  Inputs are not modified.
+
+    Speed: no sort over all agents.  Conflicts are found through a per-thread cell table (agent id per
+    flat cell id ``b*H*W + r*W + c``) that is never cleared: a lookup is trusted only where the agent it
+    names really stands on (or claims) that cell; only the agents of contested cells are sorted.
     """
     positions = np.asarray(positions, dtype=np.int64)
     goals = np.asarray(goals, dtype=np.int64)
     actions = np.asarray(actions, dtype=np.int64)
     B, N, _ = positions.shape
     obstacles = np.asarray(obstacles, dtype=bool)
-    if obstacles.ndim == 2:
-        obstacles = np.broadcast_to(obstacles, (B,) + obstacles.shape)
-    H, W = obstacles.shape[1:]
+    H, W = obstacles.shape[-2:]
     if actions.shape != (B, N):
         raise ValueError(f"actions must have shape {(B, N)}, got {actions.shape}")
-    if np.any((actions < 0) | (actions >= NUM_ACTIONS)):
+    if actions.size and (actions.min() < 0 or actions.max() >= NUM_ACTIONS):
         raise ValueError("actions must lie in 0..4")
 
-    moving = actions != STAY  # [B, N]
-    on_goal = np.all(positions == goals, axis=-1)  # [B, N]
-    rew = np.where(moving, rewards.move, np.where(on_goal, rewards.stay_on_goal, rewards.stay_off_goal))
-    rew = rew.astype(np.float32)
+    pr, pc = positions[..., 0], positions[..., 1]  # [B, N]
+    moving = actions != STAY
+    on_goal = (pr == goals[..., 0]) & (pc == goals[..., 1])
+    rew = np.where(
+        moving,
+        np.float32(rewards.move),
+        np.where(on_goal, np.float32(rewards.stay_on_goal), np.float32(rewards.stay_off_goal)),
+    )  # float32[B, N]
 
-    nxt = positions + MOVES[actions]  # [B, N, 2]
-    r, c = nxt[..., 0], nxt[..., 1]
-    inside = (r >= 0) & (r < H) & (c >= 0) & (c < W)
-    b_idx = np.broadcast_to(np.arange(B)[:, None], (B, N))
-    blocked = ~inside
-    blocked[inside] = obstacles[b_idx[inside], r[inside], c[inside]]
+    r, c = pr + _D_ROW[actions], pc + _D_COL[actions]  # [B, N]: the requested cell
+    inside = (r.view(np.uint64) < H) & (c.view(np.uint64) < W)  # a negative index is huge as uint64
+    cells_per = H * W
+    base = np.arange(B, dtype=np.int64)[:, None] * cells_per  # [B, 1]
+    cur = base + pr * W + pc  # [B, N]: flat cell ids across the batch
+    tgt = base + r * W + c
+    look = np.where(inside, r * W + c if obstacles.ndim == 2 else tgt, 0)  # any cell where off the map
+    blocked = ~inside | obstacles.reshape(-1)[look]
     bounced = moving & blocked
     moving = moving & ~blocked
-
-    # Flat cell ids across the batch: cell = b*H*W + r*W + c.
-    cells_per = H * W
-    base = (np.arange(B, dtype=np.int64) * cells_per)[:, None]
-    cur = (base + positions[..., 0] * W + positions[..., 1]).ravel()  # [B*N]
-    nxt_flat = np.where(moving, base + r * W + c, base + positions[..., 0] * W + positions[..., 1]).ravel()
-    mov = moving.ravel()
-    bnc = bounced.ravel()
+    nxt = np.where(moving, tgt, cur).reshape(-1)  # [B*N]
+    cur = cur.reshape(-1)
+    mov = moving.reshape(-1)
+    bnc = bounced.reshape(-1)
+    if B * cells_per > _TABLE_CELLS:  # a huge batch (a long plan checked in one call): number the cells in use
+        used, dense = np.unique(np.concatenate([cur, nxt]), return_inverse=True)
+        cur, nxt = dense[: B * N], dense[B * N :]  # losers only ever return to cur: no other cell appears
+        table = _scratch(len(used))
+    else:
+        table = _scratch(B * cells_per)
+    ids = np.arange(B * N, dtype=np.int64)
 
     # Swap conflicts: mover i targets j's cell while j targets i's cell.
-    if mov.any():
-        occ = np.full(B * cells_per, -1, dtype=np.int64)
-        occ[cur] = np.arange(B * N)
-        mi = np.flatnonzero(mov)
-        j = occ[nxt_flat[mi]]
-        has = j >= 0
-        mi, j = mi[has], j[has]
-        swap = nxt_flat[j] == cur[mi]
-        swap &= mov[j]
+    mi = np.flatnonzero(mov)
+    if len(mi) > 1:
+        table[cur] = ids  # the agent on each occupied cell; other entries are stale
+        t = nxt[mi]
+        j = table[t]
+        ok = (j >= 0) & (j < B * N)
+        j = np.where(ok, j, 0)
+        ok &= cur[j] == t  # j really stands on i's target
+        swap = ok & (nxt[j] == cur[mi]) & mov[j]
         if swap.any():
             sw = np.concatenate([mi[swap], j[swap]])
             mov[sw] = False
             bnc[sw] = True
-            nxt_flat[sw] = cur[sw]
+            nxt[sw] = cur[sw]
 
     # Vertex conflicts, iterated to the fixed point (bounces cascade).
-    agent_ids = np.arange(B * N)
     while True:
-        order = np.argsort(nxt_flat, kind="stable")  # stable: lower agent index first
-        cells = nxt_flat[order]
-        first = np.ones(len(cells), dtype=bool)
-        first[1:] = cells[1:] != cells[:-1]
-        group = np.cumsum(first) - 1  # group id per sorted entry
-        size = np.bincount(group)
-        stayer_in = np.bincount(group, weights=(~mov[order]).astype(np.float64)) > 0
-        lowest = agent_ids[order][first]  # lowest agent index per group
-        in_conflict = size[group] >= 2
-        if not in_conflict.any():
+        table[nxt] = ids  # one claimant of each claimed cell survives the write
+        kept = table[nxt]
+        lost = kept != ids
+        if not lost.any():
             break
-        ids = order[in_conflict]
-        g = group[in_conflict]
-        lose = mov[ids] & (stayer_in[g] | (ids != lowest[g]))
-        losers = ids[lose]
+        contested = lost.copy()
+        contested[kept[lost]] = True  # every claimant of a cell claimed twice or more
+        who = np.flatnonzero(contested)  # ascending agent index
+        cell = nxt[who]
+        order = np.argsort(cell, kind="stable")  # stable: lower agent index first
+        who, cell = who[order], cell[order]
+        first = np.ones(len(who), dtype=bool)
+        first[1:] = cell[1:] != cell[:-1]
+        group = np.cumsum(first) - 1  # group id per contested claimant
+        stayer_in = np.bincount(group, weights=~mov[who]) > 0
+        losers = who[mov[who] & (stayer_in[group] | ~first)]  # lowest index wins unless a stayer holds the cell
         if len(losers) == 0:
             break
         mov[losers] = False
         bnc[losers] = True
-        nxt_flat[losers] = cur[losers]
+        nxt[losers] = cur[losers]
 
     bounced = bnc.reshape(B, N)
-    rew[bounced] = rewards.collision
-    local = nxt_flat.reshape(B, N) - base
-    new_pos = np.stack([local // W, local % W], axis=-1)
+    np.copyto(rew, np.float32(rewards.collision), where=bounced)
+    new_pos = np.where(mov.reshape(B, N)[..., None], np.stack([r, c], axis=-1), positions)
     done = np.all(new_pos == goals, axis=(1, 2))
     rew[done] = rewards.finish
     return StepResult(positions=new_pos, rewards=rew, done=done, bounced=bounced)
