@@ -10,7 +10,9 @@ For each run folder (a ``tirl-phys train`` run with ``snapshot_every``) the snap
 (``random_suite(seed + 1000 * side + agents, side, agents, 0.3, cases)``, the cases of
 ``scripts/validate_policies.py``; never the DHC test set), softmax at ``--temperature``, sampling streams per
 case as in ``tirl-phys eval``.  Points already in OUT/scaling.json (same curve, snapshot and settings) are kept,
-so the script can be re-run as runs go on.  Writes OUT/scaling.json (a ``points`` list: ``curve``,
+so the script can be re-run as runs go on.  ``--card DEST.pt=SNAPSHOT.pt`` copies a run snapshot to DEST with a
+model card (its run's config, the stream counts at that update, the run's summary, the curve's points).
+Writes OUT/scaling.json (a ``points`` list: ``curve``,
 ``samples_seen``, ``parameters``, per setting success and average steps over successes) and OUT/scaling.png
 (success and steps against samples seen, log axis; references as horizontal lines).
 """
@@ -25,6 +27,7 @@ import time
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _snapshot_points(run: Path, milestones: list[float]) -> list[tuple[int, Path, int]]:
@@ -137,6 +140,9 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--merge", action="append", default=[], help="another scaling.json whose points (same cases) are taken in"
     )
+    ap.add_argument(
+        "--card", action="append", default=[], help="DEST.pt=RUN/snapshots/policy_uN.pt: ship a snapshot with a card"
+    )
     ap.add_argument("--out", required=True)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
@@ -205,6 +211,9 @@ def main(argv=None) -> int:
     result = _result(args, keys, points + [q for q in cache.values() if q not in points], references, t0)
     write_text_atomic(out / "scaling.json", json.dumps(result, indent=1) + "\n")
     plot(result, out)
+    for spec in args.card:
+        dest, snap = spec.split("=", 1)
+        write_card(Path(dest), Path(snap), result)
     lines = ["| curve | samples seen | parameters | " + " | ".join(keys) + " |", "|---|---|---|" + "---|" * len(keys)]
     for p in sorted(result["points"], key=lambda p: (p["curve"], p["samples_seen"])):
         cells = [_cell(p["results"][k]) for k in keys]
@@ -215,6 +224,53 @@ def main(argv=None) -> int:
         lines.append(f"| {r['name']} (reference) | - | - | " + " | ".join(_cell(r["results"][k]) for k in keys) + " |")
     print(json.dumps(result, indent=1) if args.json else "\n".join(lines))
     return 0
+
+
+def write_card(dest: Path, snapshot: Path, result: dict) -> None:
+    """Copy a run snapshot to ``dest`` and write its model card from the run and the scaling points."""
+    import shutil
+
+    from tirl_phys.policy import write_model_card
+
+    run = snapshot.parent.parent
+    update = int(snapshot.stem.split("_u")[1])
+    rows = [json.loads(ln) for ln in (run / "metrics.jsonl").read_text().splitlines() if ln.strip()]
+    at = next((r for r in rows if r.get("update") == update and "samples_seen" in r), {})
+    mine = [p for p in result["points"] if Path(p["snapshot"]) == snapshot]
+    curve = mine[0]["curve"] if mine else None
+    snap_card = snapshot.with_suffix(".json")
+    name = json.loads(snap_card.read_text()).get("training", {}).get("config_name") if snap_card.exists() else None
+    cfg_file = ROOT / "tirl_phys" / "train" / "configs" / f"{name}.json"
+    cfg = json.loads(cfg_file.read_text()) if name and cfg_file.exists() else None
+    summary = json.loads((run / "summary.json").read_text()) if (run / "summary.json").exists() else None
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(snapshot, dest)
+    keys = ("samples_seen", "stream_blocks", "stream_produced", "stream_produce_cpu_s", "stream_starved_s")
+    write_model_card(
+        dest,
+        training={
+            "run": str(run),
+            "config_name": name,
+            "config": cfg,
+            "run_last_logged_update": max((r.get("update", 0) for r in rows), default=0),
+            "snapshot_update": update,
+            "samples_seen": at.get("samples_seen"),
+            "curve": curve,
+            "stream_at_snapshot": {k: at[k] for k in keys if k in at},
+            "run_summary": summary,
+        },
+        validation={
+            "note": result["note"],
+            "seed": result["seed"],
+            "cases": result["cases"],
+            "temperature": result["temperature"],
+            "points": [
+                {k: p[k] for k in ("samples_seen", "update", "snapshot", "results")}
+                for p in result["points"]
+                if p["curve"] == curve
+            ],
+        },
+    )
 
 
 def _cell(r: dict) -> str:

@@ -25,6 +25,7 @@ def test_scaling_study_smoke(tmp_path):
     out = tmp_path / "curves"
     cmd = [sys.executable, str(ROOT / "scripts" / "scaling_study.py"), "--curve", f"tiny={run}"]
     cmd += ["--milestones", "0.002,0.004,0.1", "--settings", "10/2", "--cases", "2", "--out", str(out)]
+    cmd += ["--card", f"{tmp_path / 'ship' / 'tiny.pt'}={run / 'snapshots' / 'policy_u000004.pt'}"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     data = json.loads((out / "scaling.json").read_text())
@@ -33,3 +34,6 @@ def test_scaling_study_smoke(tmp_path):
     assert p["curve"] == "tiny" and p["parameters"] == sum(t.numel() for t in net.parameters())
     assert set(p["results"]["10/2"]) == {"solved", "cases", "success", "avg_steps"}
     assert (out / "scaling.png").stat().st_size > 0 and "| tiny |" in res.stdout
+    card = json.loads((tmp_path / "ship" / "tiny.json").read_text())  # the shipped snapshot's model card
+    assert card["training"]["snapshot_update"] == 4 and card["training"]["samples_seen"] == 4000
+    assert card["training"]["curve"] == "tiny" and [q["update"] for q in card["validation"]["points"]] == [2, 4]
