@@ -270,6 +270,43 @@ def test_sector_scan_casts_only_the_beams_towards_the_field_and_equals_the_full_
     assert np.array_equal(part[2], full[2])
 
 
+def test_lane_and_per_robot_cutoff_culls_keep_every_field_return_of_the_full_scan():
+    """The travel lane cull (sector beams see only geoms reaching |y| <= lane) and the per-robot cutoff drop
+    only returns outside the fields: over random poses among shelves, robots and dropped obstacles every
+    return inside a robot's lane and cutoff (of either scan) equals the other's, and the field
+    evaluation is the same."""
+    sc = _scenario()
+    drops = ObstacleSpec(drops=({"kind": "pallet", "cell": [1, 2]}, {"kind": "person", "cell": [0, 4]})).sample(sc, 0)
+    scene = add_obstacles(build_scene(sc), drops)
+    assert ObstacleDropper(scene.model, drops, sc, 0.16).update(scene.data, 10.0, _poses(scene, [0, 0, 0])[:, :2])
+    mujoco.mj_kinematics(scene.model, scene.data)
+    spec, hl, hw, margin = ScannerSpec(beams=120, range_noise=0.0), 0.12, 0.10, 0.03
+    lane, half = hw + margin, math.atan2(hw + margin, hl) + 2 * (2 * math.pi / 120)
+    rng = np.random.default_rng(4)
+    checked = 0
+    for _ in range(40):
+        pose = np.stack([rng.uniform(0.1, 2.9, 3), rng.uniform(0.1, 1.9, 3), rng.uniform(-math.pi, math.pi, 3)], 1)
+        direction = rng.choice([-1.0, 1.0], 3)
+        prot, warn = field_lengths(rng.uniform(0.0, 0.5, 3), SafetySpec(), 0.01)
+        reach = np.hypot(warn + hl, lane) + 0.05
+        full = Scanner(scene.model, scene.body, scene.geom_robot, spec).scan(scene.data, pose).copy()
+        s = Scanner(scene.model, scene.body, scene.geom_robot, spec)
+        cut = s.scan(scene.data, pose, cutoff=reach, sector=direction, half_angle=half, lane=lane).copy()
+        sector = np.abs(np.angle(np.exp(1j * (s.angles[None] - np.where(direction > 0, 0, math.pi)[:, None])))) <= half
+        inside = []
+        for r in (full, cut):  # returns in the robot's lane, within its cutoff, in its sector, ahead of its centre
+            with np.errstate(invalid="ignore"):
+                y, x = np.abs(r * s.sin), r * s.cos * direction[:, None]
+            inside.append(np.isfinite(r) & (y <= lane) & (r <= reach[:, None]) & sector & (x > 0))
+        both = inside[0] | inside[1]
+        assert np.array_equal(cut[both], full[both])
+        checked += int(both.sum())
+        a = field_hits(s.points(full), direction, hl, hw, prot, warn, margin)
+        b = field_hits(s.points(cut), direction, hl, hw, prot, warn, margin)
+        assert all(np.array_equal(u, v) for u, v in zip(a, b))
+    assert checked > 100  # the poses do put geoms into the lanes
+
+
 def _events():
     return [
         {"time": 1.0, "robot": 0, "kind": "slowdown", "cause": "robot 1"},
@@ -325,3 +362,17 @@ def test_bench_safety_smoke(capsys, monkeypatch):
     mod.main()
     rows = json.loads(capsys.readouterr().out)["rows"]
     assert rows[0]["robots"] == 3 and rows[0]["rtf_on"] > 0 and rows[0]["rtf_off"] > 0
+
+
+@pytest.mark.slow
+def test_bench_safety_drop_campaign_stops_short_and_off_hits(capsys, monkeypatch):
+    spec = importlib.util.spec_from_file_location("bench_safety", "scripts/bench_safety.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    monkeypatch.setattr("sys.argv", ["bench_safety", "--drops", "1", "--json"])
+    mod.main()
+    out = json.loads(capsys.readouterr().out)
+    run, summary = out["drops"][0], out["summary"]
+    assert run["speed_at_drop"] == pytest.approx(0.5, abs=0.02)  # it was cruising when the pallet appeared
+    assert summary["stopped_clear"] == 1 and run["contacts_on"] == 0 and run["clearance_on"] > 0
+    assert summary["hit_with_safety_off"] == 1

@@ -47,7 +47,7 @@ import mujoco
 import numpy as np
 
 from ..errors import InputError
-from .control import predict_pose
+from .control import predict_pose, wrap_angle
 from .scanner import Scanner, ScannerSpec
 
 SAFETY_MODES = ("on", "off")
@@ -423,26 +423,36 @@ class SafetyLayer:
             turn = np.where(
                 turning, turn_radius(np.maximum(np.abs(w_meas), np.abs(w_ref)), agv.circumradius, sp, self.dt), 0.0
             )
-            reach = float(max(warn.max() + agv.half_length, turn.max(), agv.circumradius)) + 0.05
+            # each robot's rays are cut at its largest field (its farthest field point, from the centre)
+            lane = agv.half_width + sp.side_margin
+            reach = np.maximum(np.maximum(np.hypot(warn + agv.half_length, lane), turn), agv.circumradius) + 0.05
             # standing robots have no travel field: only moving or turning ones scan
             # a travel field only uses the beams towards it (its corners seen from the centre, plus two beams)
             half = math.atan2(agv.half_width + sp.side_margin, agv.half_length) + 2 * (2 * math.pi / sp.scanner.beams)
             sector = np.where(turn > 0, 0.0, direction)
-            ranges = self.scanner.scan(d, true, t, cutoff=reach, active=(direction != 0) | (turn > 0), sector=sector,
-                                       half_angle=half)  # fmt: skip
+            active = (direction != 0) | (turn > 0)
+            ranges = self.scanner.scan(
+                d, true, t, cutoff=reach, active=active, sector=sector, half_angle=half, lane=lane
+            )
             if np.any(self.group >= 0):
                 owner = ex.scene.geom_robot[np.maximum(self.scanner.hit_geom, 0)]  # [N, B] robot hit (-1: none)
                 partner = (owner >= 0) & (self.scanner.hit_geom >= 0)
                 partner &= (self.group[:, None] >= 0) & (self.group[np.maximum(owner, 0)] == self.group[:, None])
                 ranges = np.where(partner, np.inf, ranges)
-            # the scanner evaluates its fields once per scan cycle
-            pts = self.scanner.points(ranges)
-            hit_p, hit_w, _ = field_hits(
-                pts, direction, agv.half_length, agv.half_width, prot, warn, sp.side_margin, turn
-            )
+            # the scanner evaluates its fields once per scan cycle, on the robots that scanned (a standing robot
+            # has no field and no returns)
+            hit_p, hit_w = np.zeros(N, dtype=bool), np.zeros(N, dtype=bool)
+            a = np.flatnonzero(active)
+            if len(a):
+                pts = self.scanner.points(ranges[a])  # [A, B, 2]
+                hit_p[a], hit_w[a], _ = field_hits(
+                    pts, direction[a], agv.half_length, agv.half_width, prot[a], warn[a], sp.side_margin, turn[a]
+                )
             self.protective, self.warning = hit_p, hit_w
             self.prot_len, self.warn_len, self.direction = prot, warn, direction
-            self.seen = [self._what(i) if (hit_p[i] or hit_w[i]) else "" for i in range(N)]
+            self.seen = [""] * N
+            for i in np.flatnonzero(hit_p | hit_w):
+                self.seen[i] = self._what(i)
         hit_p, hit_w, seen = self.protective, self.warning, self.seen
         # following error: the estimate against the reference (what the drive controller knows)
         follow = np.hypot(sensed[:, 0] - ref[:, 0], sensed[:, 1] - ref[:, 1])
@@ -458,23 +468,46 @@ class SafetyLayer:
             self.moving_since_code if odo else None,
             est.code_read if odo else None,
         )  # fmt: skip
-        # the drive's limit ramps down at the braking deceleration and up at the restart acceleration
-        self.limit = ramp_limit(self.limit, target, sp.decel, sp.restart_accel, self.dt)
-        self.limited_periods += np.isfinite(self.limit)
-        rim_ref = np.abs(v_ref) + np.abs(w_ref) * agv.track / 2
-        self.rate = np.where(
-            np.isfinite(self.limit),
-            np.where(rim_ref > 1e-9, np.clip(self.limit / np.maximum(rim_ref, 1e-9), 0.0, 1.0), (self.limit > 0) * 1.0),
-            1.0,
-        )
-        for g in np.unique(self.group[self.group >= 0]):
-            members = self.group == g
-            self.rate[members] = self.rate[members].min()  # a group moves as one: the slowest member's clock
+        # the drive's limit ramps down at the braking deceleration and up at the restart acceleration (nothing to
+        # ramp while no robot is limited: every limit and target inf, every clock at rate 1)
+        if np.isfinite(target).any() or np.isfinite(self.limit).any():
+            self.limit = ramp_limit(self.limit, target, sp.decel, sp.restart_accel, self.dt)
+            limited = np.isfinite(self.limit)
+            self.limited_periods += limited
+            rim_ref = np.abs(v_ref) + np.abs(w_ref) * agv.track / 2
+            self.rate = np.where(
+                limited,
+                np.where(
+                    rim_ref > 1e-9, np.clip(self.limit / np.maximum(rim_ref, 1e-9), 0.0, 1.0), (self.limit > 0) * 1.0
+                ),
+                1.0,
+            )
+        else:
+            self.rate = np.ones(N)
+        grouped = self.group >= 0
+        if grouped.any():
+            for g in np.unique(self.group[grouped]):
+                members = self.group == g
+                self.rate[members] = self.rate[members].min()  # a group moves as one: the slowest member's clock
         if self.functions.stuck and not ex._failure:
             i, why = self.functions.stuck[0]
             ex._failure = f"robot {i} is stuck: {why}"
+        pose = self._predict(sensed)
         self.scan_wall += _time.perf_counter() - t0
-        return predict_pose(sensed, self.pending, self.lag, agv.wheel_radius, agv.track, self.dt)
+        return pose
+
+    def _predict(self, sensed: np.ndarray) -> np.ndarray:
+        """The estimate predicted over each robot's nominal delay (``control.predict_pose``), computed only for the
+        robots with a motion command still in their delay line (the others' prediction is the estimate itself)."""
+        out = np.array(sensed, dtype=np.float64)  # [N, 3]
+        out[:, 2] = wrap_angle(out[:, 2])
+        busy = np.flatnonzero((self.lag > 0) & np.any(self.pending != 0.0, axis=(0, 2)))
+        if len(busy):
+            agv = self.ex.agv
+            out[busy] = predict_pose(
+                sensed[busy], self.pending[:, busy], self.lag[busy], agv.wheel_radius, agv.track, self.dt
+            )
+        return out
 
     def _what(self, i: int) -> str:
         """What robot i's nearest return in its fields is: robot k, shelf, wall or an unplanned obstacle."""
@@ -496,8 +529,10 @@ class SafetyLayer:
         applied: what reaches the servos now.  Returns it limited to the drive's safe speed."""
         if not self.enabled:
             return applied
-        self.pending = np.roll(self.pending, -1, axis=0)
+        self.pending[:-1] = self.pending[1:]  # oldest first: shift in place (np.roll would copy the whole line)
         self.pending[-1] = issued
+        if not np.isfinite(self.limit).any():
+            return applied  # no robot limited
         return limit_wheels(applied, self.limit, self.ex.agv.wheel_radius)
 
     def ahead(self) -> np.ndarray:

@@ -137,27 +137,36 @@ class Scanner:
         return time >= self._next - 1e-9
 
     def scan(self, data: mujoco.MjData, pose: np.ndarray, time: float | None = None,
-             cutoff: float | None = None, active: np.ndarray | None = None,
-             sector: np.ndarray | None = None, half_angle: float = math.pi) -> np.ndarray:  # fmt: skip
+             cutoff: float | np.ndarray | None = None, active: np.ndarray | None = None,
+             sector: np.ndarray | None = None, half_angle: float = math.pi,
+             lane: float | None = None) -> np.ndarray:  # fmt: skip
         """Scan from the true poses float[N, 3] (x, y, yaw); returns ranges float[N, B] (m, inf: nothing).
 
         With ``time`` given, a scan is only taken when its cycle is due (otherwise the last scan is returned).
-        ``cutoff`` (m, <= max_range): returns farther than this are not needed (the largest field) and read inf.
+        ``cutoff`` (m, <= max_range; one number or float[N], per robot): returns farther than this are not needed
+        (the largest field) and read inf.
         ``active`` bool[N]: only these robots scan (the others' fields are off: standing robots); all by default.
         ``sector`` float[N] (+1 forward, -1 backward, 0 all around) with ``half_angle`` (rad): the beams outside
         +-half_angle of that direction are not cast (they read inf): a travel field only uses the beams that
-        can reach it, so a moving robot casts a third of them (the batched caster only).
+        can reach it, so a moving robot casts a third of them (the batched caster only).  ``lane`` (m, with
+        ``sector``): those beams only see the geoms that reach into the lane ``|y| <= lane`` of the robot's frame
+        (its travel field's width): a return there, and anything in front of one, lies in that lane (the ray
+        from the centre to it does), so the field's returns are the full scan's; beams that would only hit a
+        geom beside the lane read inf.
         ``data`` must hold the current kinematics (after mj_step / mj_forward)."""
         if time is not None:
             if not self.due(time):
                 return self.ranges
             self._next = time + self.spec.scan_time
-        reach = self.spec.max_range if cutoff is None else min(float(cutoff), self.spec.max_range)
         on = np.ones(len(pose), dtype=bool) if active is None else np.asarray(active, dtype=bool)
         if self.method == "mujoco":
+            reach = self.spec.max_range if cutoff is None else min(float(np.max(cutoff)), self.spec.max_range)
             self._scan_mujoco(data, pose, reach, on)
         else:
-            self._scan_batched(data, pose, reach, on, sector, half_angle)
+            reach = np.full(len(pose), self.spec.max_range)  # [N] per robot
+            if cutoff is not None:
+                reach = np.minimum(np.broadcast_to(np.asarray(cutoff, dtype=np.float64), reach.shape), reach)
+            self._scan_batched(data, pose, reach, on, sector, half_angle, lane)
         sp = self.spec
         if sp.range_noise > 0:
             hit = np.isfinite(self.ranges)
@@ -196,8 +205,8 @@ class Scanner:
             self.ranges[i] = r
             self.hit_geom[i] = np.where(bad, -1, gid)
 
-    def _scan_batched(self, data: mujoco.MjData, pose: np.ndarray, reach: float, on: np.ndarray,
-                      sector: np.ndarray | None, half_angle: float) -> None:  # fmt: skip
+    def _scan_batched(self, data: mujoco.MjData, pose: np.ndarray, reach: np.ndarray, on: np.ndarray,
+                      sector: np.ndarray | None, half_angle: float, lane: float | None = None) -> None:  # fmt: skip
         N, h = len(pose), self.spec.height
         if self._pose_cache is None:
             # the geoms that can cross the scan plane: all but those on the robots (which stay upright, body
@@ -224,8 +233,9 @@ class Scanner:
             return
         rx = pose[act, None, 0] - gpos[None, :, 0]  # [A, G]
         ry = pose[act, None, 1] - gpos[None, :, 1]
-        d = np.hypot(rx, ry) - rbound[None]  # the bounding circle's distance
-        cand = (d < reach) & near_plane[None] & (owner[None] != act[:, None])
+        # the bounding circle within reach (squared distances: no square root over every robot-geom pair)
+        cand = rx * rx + ry * ry < (reach[act, None] + rbound[None]) ** 2
+        cand &= near_plane[None] & (owner[None] != act[:, None])
         ai, gi = np.nonzero(cand)  # pairs, sorted by robot
         ri = act[ai]
         # boxes: the distance to their footprint in the plane (the bounding circle of a long shelf or the border
@@ -237,7 +247,7 @@ class Scanner:
             lx = np.abs(ex * gmat[g, 0, 0] + ey * gmat[g, 1, 0]) - size[g, 0]
             ly = np.abs(ex * gmat[g, 0, 1] + ey * gmat[g, 1, 1]) - size[g, 1]
             ok = np.ones(len(ri), dtype=bool)
-            ok[box] = np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0)) < reach
+            ok[box] = np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0)) < reach[ri[box]]
             ai, ri, gi = ai[ok], ri[ok], gi[ok]
         if len(ri) == 0:
             return
@@ -256,6 +266,21 @@ class Scanner:
                 dist <= rbound[pg], math.pi, np.arcsin(np.clip(rbound[pg] / np.maximum(dist, 1e-9), 0, 1))
             )
             keep = off <= half_angle + spread + 1e-9
+            if lane is not None:
+                # only geoms that reach into the travel lane |y| <= lane (robot frame): an upright box by its
+                # footprint's extent across the lane, anything else by its bounding radius
+                th = pose[pr, 2]
+                ux, uy = -np.sin(th), np.cos(th)  # [Q] the robot's left axis
+                across = np.abs(-rx[pa, pg] * ux - ry[pa, pg] * uy)  # the geom centre's distance from the lane axis
+                ext = rbound[pg].copy()
+                upright = (typ[pg] == _BOX) & (np.abs(gmat[pg, 2, 2]) > 1.0 - 1e-6)
+                if upright.any():
+                    g = pg[upright]
+                    ext[upright] = (
+                        np.abs(ux[upright] * gmat[g, 0, 0] + uy[upright] * gmat[g, 1, 0]) * size[g, 0]
+                        + np.abs(ux[upright] * gmat[g, 0, 1] + uy[upright] * gmat[g, 1, 1]) * size[g, 1]
+                    )
+                keep &= across - ext <= lane + 1e-9
             for sgn in (1.0, -1.0):
                 centre = 0.0 if sgn > 0 else math.pi
                 idx = np.flatnonzero(np.abs((self.angles - centre + math.pi) % (2 * math.pi) - math.pi) <= half_angle)
@@ -263,20 +288,22 @@ class Scanner:
                 if sel.any() and len(idx):
                     self._cast(pose, gpos, gmat, G, size, typ, pr[sel], pg[sel], idx, reach)
 
-    def _cast(self, pose, gpos, gmat, G, size_all, typ_all, ri, gi, beams: np.ndarray, reach: float) -> None:
+    def _cast(self, pose, gpos, gmat, G, size_all, typ_all, ri, gi, beams: np.ndarray, reach: np.ndarray) -> None:
         """Cast beams int[K] of the pairs (robot ri, geom gi: sorted by robot) and write the robots' ranges."""
         if len(ri) == 0:
             return
         h = self.spec.height
-        N, K = len(pose), len(beams)
+        K = len(beams)
         cb, sb = self.cos[beams], self.sin[beams]
         th = pose[:, 2:3]
         c, s = np.cos(th), np.sin(th)
         vx = (c * cb - s * sb)[ri]  # [P, K] world beam directions (horizontal: z = 0)
         vy = (s * cb + c * sb)[ri]
-        origin = np.concatenate([pose[:, :2], np.full((N, 1), h)], axis=1)  # [N, 3]
         R = gmat[gi]  # [P, 3, 3]
-        lo = np.einsum("pij,pi->pj", R, origin[ri] - gpos[gi])  # [P, 3] origin in the geom frame
+        rel = np.empty((len(ri), 3))  # [P, 3] the scan origin (robot centre at the scan height) from the geom
+        rel[:, :2] = pose[ri, :2] - gpos[gi, :2]
+        rel[:, 2] = h - gpos[gi, 2]
+        lo = np.einsum("pij,pi->pj", R, rel)  # [P, 3] origin in the geom frame
         # directions in the geom frame, one component at a time: ld_j = R[0, j] vx + R[1, j] vy
         ld = [R[:, 0, j, None] * vx + R[:, 1, j, None] * vy for j in range(3)]  # 3 x [P, K]
         size = size_all[gi]  # [P, 3]
@@ -289,12 +316,12 @@ class Scanner:
                     t = fn(lo, ld, size)
                 elif len(sel):
                     t[sel] = fn(lo[sel], [x[sel] for x in ld], size[sel])
-        t[~(t <= reach)] = np.inf
-        starts = np.flatnonzero(np.r_[True, ri[1:] != ri[:-1]])  # first pair of each robot
+        t[~(t <= reach[ri, None])] = np.inf
+        starts = np.concatenate(([0], np.flatnonzero(ri[1:] != ri[:-1]) + 1))  # first pair of each robot
         robots = ri[starts]
         best = np.minimum.reduceat(t, starts, axis=0)  # [n, K]
         self.ranges[robots[:, None], beams[None, :]] = best
-        arg = _argmin_segments(t, starts)  # [n, K] pair index of each beam's nearest hit
+        arg = _argmin_segments(t, starts, best)  # [n, K] pair index of each beam's nearest hit
         geom = G[gi[arg]]
         self.hit_geom[robots[:, None], beams[None, :]] = np.where(np.isfinite(best), geom, -1)
 
@@ -367,13 +394,12 @@ def _sphere(lo: np.ndarray, ld: list, size: np.ndarray) -> np.ndarray:
     return np.where(disc >= 0, _entry(-b - sq, -b + sq), np.inf)
 
 
-def _argmin_segments(t: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """Per segment of rows (starting at ``starts``) and column, the row index of the minimum: int[n, B]."""
-    ends = np.r_[starts[1:], len(t)]
-    out = np.empty((len(starts), t.shape[1]), dtype=np.int64)
-    for k, (a, b) in enumerate(zip(starts, ends)):
-        out[k] = a + np.argmin(t[a:b], axis=0)
-    return out
+def _argmin_segments(t: np.ndarray, starts: np.ndarray, best: np.ndarray) -> np.ndarray:
+    """Per segment of rows (starting at ``starts``) and column, the row index of the minimum: int[n, B] (the first
+    one on a tie, as ``argmin``).  ``best`` float[n, B]: the segments' minima (``np.minimum.reduceat``)."""
+    seg = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(t)]))  # [P] segment of each row
+    rows = np.where(t == best[seg], np.arange(len(t))[:, None], len(t))  # [P, B] rows holding their minimum
+    return np.minimum.reduceat(rows, starts, axis=0)
 
 
 __all__ = ["METHODS", "Scanner", "ScannerSpec"]
