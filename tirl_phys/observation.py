@@ -39,9 +39,11 @@ RADIUS = FOV // 2
 CHANNELS = 6
 RANK_CHANNEL = "outranking_agents"  # name of the right-of-way channel (tirl_p's 7th)
 BORDERS = ("wall", "free")
-_OBSTACLE_BIT = 2  # bit 1 of a packed cell (field channel 1)
-_SHIFTS = np.arange(CHANNELS, dtype=np.uint64)[:, None]  # [6, 1]: field channel k is bit k of a packed cell
+_STATIC = 5  # static channels per cell: obstacle + 4 heuristic
+_OBSTACLE_BIT = 1  # bit 0 of a packed cell (field channel 1); bits 1-4: the heuristic (channels 2-5)
+_SHIFTS = np.arange(_STATIC, dtype=np.uint64)[:, None]  # [5, 1]: field channel k + 1 is bit k of a packed cell
 _LOW_BITS = np.uint64(0x0101010101010101)  # the lowest bit of each of the 8 bytes of a uint64
+_ACTION_IDS = np.arange(NUM_ACTIONS, dtype=np.int64)
 
 
 def heuristic_bits(obstacles: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -73,7 +75,7 @@ class _LegacyStatic:
     """Write-through stand-in for the old cell-major ``uint8[B, N, Hp, Wp, 5]`` static layers.
 
     ``obs._static[b, robots, rows, cols, ch] = bits`` (ch 0 obstacle, 1-4 heuristic up/down/left/right) sets
-    bit ``ch + 1`` of the packed code, so code written against the old layout keeps working
+    bit ``ch`` of the packed code, so code written against the old layout keeps working
     (:meth:`BatchObserver.retarget` is the direct way).
     """
 
@@ -82,13 +84,13 @@ class _LegacyStatic:
 
     def __setitem__(self, key, value) -> None:
         *cells, ch = key
-        bit = np.uint8(1 << (int(ch) + 1))
+        bit = np.uint8(1 << int(ch))
         old = self._code[tuple(cells)]
         self._code[tuple(cells)] = np.where(np.asarray(value) != 0, old | bit, old & ~bit)
 
     def __getitem__(self, key) -> np.ndarray:
         *cells, ch = key
-        return (self._code[tuple(cells)] >> (int(ch) + 1)) & 1
+        return (self._code[tuple(cells)] >> int(ch)) & 1
 
 
 class BatchObserver:
@@ -98,11 +100,11 @@ class BatchObserver:
     ``__call__(positions [B,N,2])`` returns bool[B, N, 6, 9, 9].
 
     Layout (why it is fast): every cell of every agent's padded map is one byte, ``uint8[B, N, Hp, Wp]``,
-    whose bit k is field channel k: bit 0 (other agents) is left free, bit 1 obstacle, bits 2-5 the heuristic
-    of the agent's own goal.  A step gathers 9 window rows of 9 bytes per agent (one 9-byte element each, see
-    :func:`_window_rows`), ORs in the same rows of a per-map layer that holds a 1 where a robot stands, and
-    splits the bits into the six channels eight cells at a time (uint64 shifts and masks), then lays the
-    channels out agent-major with one copy of 81-byte rows.  Buffers are allocated once per reset.
+    whose bit k is field channel k + 1: bit 0 obstacle, bits 1-4 the heuristic of the agent's own goal.  A
+    step gathers 9 window rows of 9 bytes per agent (one 9-byte element each, see :func:`_window_rows`),
+    splits the bits into the five static channels eight cells at a time (uint64 shifts and masks) and lays
+    them out agent-major with one copy of 81-byte rows; the agent channel is the same gather from a per-map
+    layer that holds a 1 where a robot stands.  Buffers are allocated once per reset.
     """
 
     def __init__(self, border: str = "wall") -> None:
@@ -121,7 +123,7 @@ class BatchObserver:
         code = np.full((B, N, Hp, Wp), _OBSTACLE_BIT if self.border == "wall" else 0, dtype=np.uint8)
         for b in range(B):
             hb = heuristic_bits(obstacles[b], goals[b])  # uint8[N, H, W]
-            code[b, :, RADIUS:-RADIUS, RADIUS:-RADIUS] = (hb << 2) | (obstacles[b].astype(np.uint8) << 1)
+            code[b, :, RADIUS:-RADIUS, RADIUS:-RADIUS] = (hb << 1) | obstacles[b].astype(np.uint8)
         self._code = code
         self._code_rows = _window_rows(code.reshape(-1))
         P = Hp * Wp
@@ -134,7 +136,7 @@ class BatchObserver:
         self._idx = np.empty((B, N, FOV), dtype=np.int64)
         cells = B * N * FOV * FOV
         self._words = np.zeros(-(-cells // 8) * 8, dtype=np.uint8)  # the code windows padded to whole uint64s
-        self._split = np.empty((CHANNELS, len(self._words) // 8), dtype=np.uint64)  # [6, ceil(cells / 8)]
+        self._split = np.empty((_STATIC, len(self._words) // 8), dtype=np.uint64)  # [5, ceil(cells / 8)]
         self._shape = (B, N, H, W, Hp, Wp)
         self._obstacles, self._goals, self._dist = obstacles, goals, None
 
@@ -152,7 +154,7 @@ class BatchObserver:
             return
         hb = heuristic_bits(obstacles, goals)  # uint8[k, H, W]
         inner = self._code[b, robots, RADIUS:-RADIUS, RADIUS:-RADIUS]  # [k, H, W] (a copy)
-        self._code[b, robots, RADIUS:-RADIUS, RADIUS:-RADIUS] = (inner & _OBSTACLE_BIT) | (hb << 2)
+        self._code[b, robots, RADIUS:-RADIUS, RADIUS:-RADIUS] = (inner & _OBSTACLE_BIT) | (hb << 1)
         self._goals = self._goals.copy()
         self._goals[b, robots] = goals
         self._dist = None
@@ -184,9 +186,9 @@ class BatchObserver:
         code = self._code_rows[np.add(self._code_idx, c3, out=self._idx)].view(np.uint8)  # [B, N, 81]
         centre = self._centre + corner  # [B, N]: each robot's cell in the per-map layer
         self._layer[centre] = 1
-        code |= self._layer_rows[np.add(self._layer_idx, c3, out=self._idx)].view(np.uint8)
+        agents = self._layer_rows[np.add(self._layer_idx, c3, out=self._idx)].view(np.uint8)  # [B, N, 81]
         self._layer[centre] = 0  # leave the layer clean for the next call
-        code[:, :, RADIUS * FOV + RADIUS] &= np.uint8(0xFE)  # the agent itself is not an "other agent"
+        agents[:, :, RADIUS * FOV + RADIUS] = 0  # the agent itself is not an "other agent"
         cells = B * N * FOV * FOV
         if cells % 8:  # pad to whole uint64s
             self._words[:cells] = code.reshape(-1)
@@ -197,7 +199,8 @@ class BatchObserver:
         np.right_shift(words, _SHIFTS, out=split)  # byte j of split[k] holds bit k of cell j ...
         np.bitwise_and(split, _LOW_BITS, out=split)  # ... in its lowest bit only
         out = np.empty((B, N, CHANNELS, FOV * FOV), dtype=np.uint8)
-        out[...] = split.view(np.uint8)[:, :cells].reshape(CHANNELS, B, N, FOV * FOV).transpose(1, 2, 0, 3)
+        out[:, :, 0] = agents
+        out[:, :, 1:] = split.view(np.uint8)[:, :cells].reshape(_STATIC, B, N, FOV * FOV).transpose(1, 2, 0, 3)
         return out.reshape(B, N, CHANNELS, FOV, FOV).view(bool)
 
 
@@ -360,7 +363,7 @@ def make_observation(
     for them.  ``prev_positions`` int[B, N, 2] (the frame before): the motion channels; without it the displacement
     is taken from the previous actions (exact unless a move bounced).
     """
-    onehot = np.eye(NUM_ACTIONS, dtype=bool)[np.asarray(prev_actions, dtype=np.int64)]
+    onehot = np.asarray(prev_actions, dtype=np.int64)[..., None] == _ACTION_IDS  # bool[B, N, 5]
     positions = np.asarray(positions, dtype=np.int64).copy()
     if prev_positions is None:
         step = np.vstack([np.zeros((1, 2), np.int64), _MOVES])[np.asarray(prev_actions, dtype=np.int64)]

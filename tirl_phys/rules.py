@@ -185,7 +185,8 @@ def step_batch(
 
     bounced = bnc.reshape(B, N)
     np.copyto(rew, np.float32(rewards.collision), where=bounced)
-    new_pos = np.where(mov.reshape(B, N)[..., None], np.stack([r, c], axis=-1), positions)
+    moved = mov.reshape(B, N)
+    new_pos = np.stack([np.where(moved, r, pr), np.where(moved, c, pc)], axis=-1)  # [B, N, 2]
     done = np.all(new_pos == goals, axis=(1, 2))
     rew[done] = rewards.finish
     return StepResult(positions=new_pos, rewards=rew, done=done, bounced=bounced)
