@@ -8,10 +8,12 @@ actions (drawn up front) and builds every agent's observation after every step.
 shared machine); "wall" is the same per wall-clock second.
 
 ``--pogema [PYTHON]`` adds POGEMA (the optional comparison; ``pip install pogema``) on the same setting:
-40x40, 64 agents, density 0.3, a 9x9 view (obs_radius 4), ``--batches`` environments stepped one after the
-other with random actions, CPU time of a child process.  POGEMA pins an older numpy and gymnasium than this
-project, so it usually lives in its own environment: pass that environment's interpreter as PYTHON.  Without
-pogema the row is skipped with a message.
+40x40, 64 agents, density 0.3, a 9x9 view (obs_radius 4), ``on_target="nothing"`` (robots stay on their
+goals, as in DHC's rules: POGEMA's default "finish" removes them, which would count agent-steps nobody
+stepped), ``--batches`` environments stepped one after the other with random actions (each ``step`` moves
+every robot and builds every robot's observation, as ours does), CPU time of a child process.  POGEMA pins
+an older numpy and gymnasium than this project, so it usually lives in its own environment: pass that
+environment's interpreter as PYTHON.  Without pogema the row is skipped with a message.
 """
 
 from __future__ import annotations
@@ -64,7 +66,7 @@ except ImportError as exc:
     print(json.dumps({"error": f"pogema not importable ({exc})"})); sys.exit(0)
 size, agents, batch, steps = (int(v) for v in sys.argv[1:5])
 envs = [pogema_v0(GridConfig(size=size, num_agents=agents, density=0.3, obs_radius=4, seed=k,
-                             max_episode_steps=10**9)) for k in range(batch)]
+                             on_target="nothing", max_episode_steps=10**9)) for k in range(batch)]
 for e in envs:
     e.reset()
 rng = np.random.default_rng(0)

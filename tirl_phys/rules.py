@@ -30,7 +30,9 @@ NUM_ACTIONS = 5
 ACTION_NAMES = ("stay", "up", "down", "left", "right")
 # [action] -> (d_row, d_col)
 MOVES = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]], dtype=np.int64)
-_D_ROW, _D_COL = MOVES[:, 0].copy(), MOVES[:, 1].copy()  # [action] -> d_row / d_col (contiguous)
+# [action] -> (d_row, d_col) as one 16-byte item: a gather of 16-byte items is several times faster than of
+# int64 pairs; the items are only copied (never computed on as complex numbers) and read back as int64
+_MOVE_PAIRS = MOVES.view(np.complex128).reshape(NUM_ACTIONS)
 _SCRATCH = threading.local()  # step_batch's cell table, one per thread
 _TABLE_CELLS = 1 << 22  # at most this many table entries (32 MB); beyond, the cells in use are numbered
 
@@ -114,14 +116,15 @@ def step_batch(
 
     pr, pc = positions[..., 0], positions[..., 1]  # [B, N]
     moving = actions != STAY
-    on_goal = (pr == goals[..., 0]) & (pc == goals[..., 1])
+    on_goal = (positions == goals).view(np.uint16)[..., 0] == 0x0101  # both coordinates equal
     rew = np.where(
         moving,
         np.float32(rewards.move),
         np.where(on_goal, np.float32(rewards.stay_on_goal), np.float32(rewards.stay_off_goal)),
     )  # float32[B, N]
 
-    r, c = pr + _D_ROW[actions], pc + _D_COL[actions]  # [B, N]: the requested cell
+    want = positions + _MOVE_PAIRS[actions].view(np.int64).reshape(B, N, 2)  # [B, N, 2]: the requested cell
+    r, c = want[..., 0], want[..., 1]
     inside = (r.view(np.uint64) < H) & (c.view(np.uint64) < W)  # a negative index is huge as uint64
     cells_per = H * W
     base = np.arange(B, dtype=np.int64)[:, None] * cells_per  # [B, 1]
@@ -185,8 +188,7 @@ def step_batch(
 
     bounced = bnc.reshape(B, N)
     np.copyto(rew, np.float32(rewards.collision), where=bounced)
-    moved = mov.reshape(B, N)
-    new_pos = np.stack([np.where(moved, r, pr), np.where(moved, c, pc)], axis=-1)  # [B, N, 2]
+    new_pos = positions + _MOVE_PAIRS[np.where(mov.reshape(B, N), actions, STAY)].view(np.int64).reshape(B, N, 2)
     done = np.all(new_pos == goals, axis=(1, 2))
     rew[done] = rewards.finish
     return StepResult(positions=new_pos, rewards=rew, done=done, bounced=bounced)
