@@ -1,11 +1,13 @@
 """Grid backend throughput: agent-steps per second, observations included, one core.
 
     python scripts/bench_grid.py [--json] [--steps 200] [--sizes 40,80] [--agents 4,16,64] [--batches 1,64]
+                                 [--repeat 1] [--pogema [PYTHON]]
 
 Each row steps B DHC benchmark cases of one setting together with random joint
 actions (drawn up front) and builds every agent's observation after every step.
 "agent-steps/s" is per second of this process's CPU time (the one-core figure, robust on a
-shared machine); "wall" is the same per wall-clock second.
+shared machine); "wall" is the same per wall-clock second.  ``--repeat K`` measures every row K times and
+keeps the fastest (other jobs on a shared machine only ever slow a run down).
 
 ``--pogema [PYTHON]`` adds POGEMA (the optional comparison; ``pip install pogema``) on the same setting:
 40x40, 64 agents, density 0.3, a 9x9 view (obs_radius 4), ``on_target="nothing"`` (robots stay on their
@@ -82,8 +84,11 @@ print(json.dumps({"agent_steps_per_s": batch * agents * steps / cpu}))
 
 def bench_pogema(python: str, size: int, agents: int, batch: int, steps: int) -> dict:
     """POGEMA's agent-steps per CPU second on one setting, in a child process of ``python``."""
-    out = subprocess.run([python, "-c", POGEMA, str(size), str(agents), str(batch), str(steps)], capture_output=True,
-                         text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})  # fmt: skip
+    try:
+        out = subprocess.run([python, "-c", POGEMA, str(size), str(agents), str(batch), str(steps)],
+                             capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})  # fmt: skip
+    except OSError as exc:  # no such interpreter
+        return {"error": f"cannot run {python} ({exc.strerror})"}
     if out.returncode != 0:
         return {"error": (out.stderr.strip().splitlines() or ["failed"])[-1]}
     got = json.loads(out.stdout.strip().splitlines()[-1])
@@ -94,6 +99,11 @@ def ints(text: str) -> list[int]:
     return [int(v) for v in text.split(",") if v]
 
 
+def best(runs: list[dict]) -> dict:
+    """The fastest of repeated measurements of one row (agent-steps per CPU second)."""
+    return max(runs, key=lambda r: r["agent_steps_per_s"])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -101,15 +111,24 @@ def main() -> None:
     ap.add_argument("--sizes", type=ints, default=[40, 80], help="comma-separated DHC map sizes (40, 80)")
     ap.add_argument("--agents", type=ints, default=[4, 16, 64], help="comma-separated robot counts")
     ap.add_argument("--batches", type=ints, default=[1, 64], help="comma-separated batch sizes")
+    ap.add_argument("--repeat", type=int, default=1, help="measure each row this many times, keep the fastest")
     ap.add_argument("--pogema", nargs="?", const=sys.executable, default=None, metavar="PYTHON",
                     help="also time POGEMA at 40x40/64 (PYTHON: its environment; default this one)")  # fmt: skip
     args = ap.parse_args()
-    rows = [bench(s, a, b, args.steps) for s in args.sizes for a in args.agents for b in args.batches]
+    K = max(args.repeat, 1)
+    settings = [(s, a, b) for s in args.sizes for a in args.agents for b in args.batches]
+    rows = [best([bench(s, a, b, args.steps) for _ in range(K)]) for s, a, b in settings]
     pogema = None
     if args.pogema:
         batch = max(args.batches)
-        pogema = bench_pogema(args.pogema, 40, 64, batch, args.steps)
-        ours = bench(40, 64, batch, args.steps)
+        theirs, ours = [], []
+        for _ in range(K):  # alternated, so that both sides see the same machine
+            theirs.append(bench_pogema(args.pogema, 40, 64, batch, args.steps))
+            ours.append(bench(40, 64, batch, args.steps))
+            if "error" in theirs[-1]:
+                break
+        pogema = theirs[-1] if "error" in theirs[-1] else best(theirs)
+        ours = best(ours)
         if "error" in pogema:
             print(f"POGEMA comparison skipped: {pogema['error']}", file=sys.stderr)
         else:
