@@ -13,10 +13,9 @@ them (planners must cause no bounce; the env counts any).
   towards it: conflicts are resolved only inside the window, as RHCR does; W=0 plans to the goals themselves),
   commit the first H steps, replan.  Two robots with one target (POGEMA's goals may coincide; an idle robot's
   goal is its cell): the nearer keeps it, the other is sent to the nearest cell no one targets.  When LaCAM
-  finds no plan within its time limit, the robots go on along the last plan found (it is still a valid joint
-  plan from here: they have followed it step for step, and its robots that got new goals wait on their old
-  ones), the next step replans; only when that plan is used up, or a delay holds a robot the plan moves, is the
-  step a PIBT step.
+  finds no plan within its time limit, or a delay holds a robot the plan moves, that step is a PIBT step and
+  the next one replans (``keep=True`` instead goes on along the last plan found, still a valid joint plan from
+  there: measured worse on the validation seeds, see docs/lifelong.md).
 - ``policy``: a learned policy (any PolicyLike: ``tirl-phys`` checkpoints, optionally under the PIBT shield)
   closed loop on observations whose heuristic channels follow each robot's current goal; nothing retrained.
   The shield's priorities drop back to the tie-break on arrival, as PIBT's.
@@ -198,12 +197,14 @@ class LacamSolver:
         horizon: int = DEFAULT_HORIZON,
         time_limit: float = LACAM_TIME_LIMIT,
         seed: int = 0,
-        keep: bool = True,
+        keep: bool = False,
     ) -> None:
         if window < 0 or horizon < 1 or (window and horizon > window):
             raise InputError(f"lacam:W:H needs W >= 0 (0: no window), H >= 1 and H <= W, got W={window}, H={horizon}")
         self.window, self.horizon, self.time_limit, self.seed = window, horizon, time_limit, seed
-        self.keep = keep  # a replan past its limit goes on along the last plan found (not a bare PIBT step)
+        # keep: a replan past its limit goes on along the last plan found instead of a PIBT step.  Off: on the
+        # validation seeds it was worse (pogema-lifelong:17-21:64:1: 1.57 vs 2.98 goals/step; seed 7 1.45 without)
+        self.keep = keep
         self.name = f"lacam:{window}:{horizon}"
 
     def reset(self, env: BatchLifelongEnv) -> None:
