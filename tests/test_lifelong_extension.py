@@ -114,3 +114,25 @@ def test_extension_options_bad_input_exit_2(tmp_path, capsys, extra, message):
 
     rc = main(["lifelong", "pogema-lifelong:8:3:0:0.0", "--solver", "pibt", "--out", str(tmp_path / "o"), *extra])
     assert rc == 2 and message in capsys.readouterr().err
+
+
+def test_lacam_keep_goes_on_along_the_last_plan_when_a_replan_times_out(monkeypatch):
+    """keep=True: a replan that finds nothing is followed by the last plan's next step (still a valid joint plan)."""
+    import tirl_phys.lifelong.solvers as solvers
+    from tirl_phys.experts.lacam import solve_lacam
+
+    calls = {"n": 0}
+
+    def flaky(*a, **k):
+        calls["n"] += 1
+        res = solve_lacam(*a, **k)
+        return dataclasses.replace(res, plan=None, status="timeout") if calls["n"] % 2 == 0 else res  # every other one
+
+    monkeypatch.setattr(solvers, "solve_lacam", flaky)
+    problem = load_problem("pogema-lifelong:10:16:4:0.15")
+    kept = run_lifelong(problem, solvers.LacamSolver(keep=True), 40)
+    assert kept.bounces == 0 and kept.extra["timeouts"] == 20 and kept.extra["kept"] > 0
+    assert kept.extra["fallbacks"] == kept.extra["timeouts"] - kept.extra["kept"]
+    calls["n"] = 0
+    bare = run_lifelong(problem, solvers.LacamSolver(keep=False), 40)
+    assert bare.bounces == 0 and bare.extra["kept"] == 0 and bare.extra["fallbacks"] == bare.extra["timeouts"]
