@@ -58,6 +58,32 @@ def body_command(pose: np.ndarray, ref: np.ndarray, ref_vel: np.ndarray, gains: 
     return np.stack([v, w], axis=-1)
 
 
+def wheel_command(pose: np.ndarray, ref: np.ndarray, ref_vel: np.ndarray, gains: Gains, wheel_radius: float,
+                  track: float, max_speed: float, cos_sin: tuple | None = None) -> np.ndarray:  # fmt: skip
+    """``wheel_speeds(body_command(pose, ref, ref_vel, gains), ...)`` in one pass, value for value (the same
+    operations in the same order), with fewer numpy calls: the executor's per-control-period hot path.
+    ``cos_sin``: cos and sin of ``pose``'s yaw when the caller has them (the monitor computed them)."""
+    yaw = pose[:, 2]
+    c, s = cos_sin if cos_sin is not None else (np.cos(yaw), np.sin(yaw))
+    dx = ref[:, 0] - pose[:, 0]  # [N]
+    dy = ref[:, 1] - pose[:, 1]
+    ex = c * dx + s * dy
+    ey = -s * dx + c * dy
+    eth = (ref[:, 2] - yaw + np.pi) % (2 * np.pi) - np.pi  # wrap_angle
+    v_r, w_r = ref_vel[:, 0], ref_vel[:, 1]
+    v = v_r * np.cos(eth) + gains.k_along * ex
+    w = w_r + gains.k_cross * v_r * ey + gains.k_heading * np.sin(eth)
+    half = track / 2
+    wheels = np.empty((len(v), 2))
+    left, right = wheels[:, 0], wheels[:, 1]
+    np.divide(v - w * half, wheel_radius, out=left)
+    np.divide(v + w * half, wheel_radius, out=right)
+    peak = np.maximum(np.abs(left), np.abs(right))  # [N]
+    if peak.max() > max_speed:  # else every scale is 1.0 (x * 1.0 == x)
+        wheels *= np.where(peak > max_speed, max_speed / np.maximum(peak, 1e-12), 1.0)[:, None]
+    return wheels
+
+
 def wheel_speeds(cmd: np.ndarray, wheel_radius: float, track: float, max_speed: float) -> np.ndarray:
     """Body commands float[N, 2] (v, omega) -> wheel angular speeds float[N, 2] (left, right), rad/s.
 

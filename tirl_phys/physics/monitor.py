@@ -105,6 +105,7 @@ class Monitor:
         # the farthest a robot can move in one physics step (twice its top speed: margin for a knock); a lower
         # bound computed now stays a bound for the next k steps after subtracting k of these per robot
         self._travel = float(step_travel)
+        self._squares_key: bytes | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -125,6 +126,19 @@ class Monitor:
         }
 
     # ------------------------------------------------------------------ per physics step
+    def free_steps(self, num_robots: int) -> int:
+        """How many of the coming physics steps :meth:`physics_step` would skip entirely (no pair and no obstacle
+        check due): the executor may run them in one ``mj_step(nstep)`` call and then :meth:`skip` them.  During
+        them every footprint stays more than ``EXACT_BELOW`` from every other and from every obstacle, so no
+        chassis contact can begin either."""
+        pairs = self._skip_pairs if num_robots > 1 else 1 << 30
+        return max(0, min(pairs, self._skip_obstacles))
+
+    def skip(self, steps: int) -> None:
+        """``steps`` physics steps (at most :meth:`free_steps`) ran without calling :meth:`physics_step`."""
+        self._skip_pairs -= steps
+        self._skip_obstacles -= steps
+
     def physics_step(self, pose: np.ndarray, exact: bool = False) -> None:
         """pose float[N, 3] (true x, y, yaw) after one mj_step.
 
@@ -199,20 +213,12 @@ class Monitor:
         ``bound``: also return the smallest lower bound over all robots (the distance to the cells beyond the
         3 x 3 neighbourhood is at least half a cell minus the circumradius).
         """
-        c, H = self._cell, self._H
-        col = np.floor(pose[:, 0] / c).astype(np.int64)
-        row = H - 1 - np.floor(pose[:, 1] / c).astype(np.int64)
-        nb = np.stack([row, col], -1)[:, None, :] + _NEIGHBOURS  # [N, 8, 2]
-        rr = np.clip(nb[..., 0] + 1, 0, self._blocked.shape[0] - 1)
-        cc = np.clip(nb[..., 1] + 1, 0, self._blocked.shape[1] - 1)
-        robot, slot = np.nonzero(self._blocked[rr, cc])
+        c = self._cell
         far = c / 2 - self._R  # anything outside the 3 x 3 block is at least this far
+        robot, cells, cx, cy = self._squares(np.floor(pose[:, :2] / c))
         if len(robot) == 0:
             return (np.inf, -1, (-1, -1), far) if bound else (np.inf, -1, (-1, -1))
-        cells = nb[robot, slot]  # [P, 2]
         half = c / 2
-        cx = (cells[:, 1] + 0.5) * c  # square centres [P]
-        cy = (H - cells[:, 0] - 0.5) * c
         px, py = pose[robot, 0], pose[robot, 1]
         lb = np.hypot(np.maximum(np.abs(px - cx) - half, 0.0), np.maximum(np.abs(py - cy) - half, 0.0)) - self._R
         lb_min = min(float(lb.min()), far)
@@ -250,23 +256,55 @@ class Monitor:
         out = float(d[k]), int(robot[k]), (int(cells[k, 0]), int(cells[k, 1]))
         return (*out, lb_min) if bound else out
 
+    def _squares(self, floor_xy: np.ndarray) -> tuple:
+        """The obstacle / wall squares of the 3 x 3 block around each robot (floor_xy float[N, 2]: floor of the
+        centres over the cell size) -> (robot int[P], cells int[P, 2], square centres cx, cy float[P]), robot by
+        robot and row-major in each block; kept while no robot changes cell (robots change cells rarely)."""
+        key = floor_xy.tobytes()
+        if key == self._squares_key:
+            return self._squares_val
+        H = self._H
+        col = floor_xy[:, 0].astype(np.int64)
+        row = H - 1 - floor_xy[:, 1].astype(np.int64)
+        nb = np.stack([row, col], -1)[:, None, :] + _NEIGHBOURS  # [N, 9, 2]
+        rr = np.clip(nb[..., 0] + 1, 0, self._blocked.shape[0] - 1)
+        cc = np.clip(nb[..., 1] + 1, 0, self._blocked.shape[1] - 1)
+        robot, slot = np.nonzero(self._blocked[rr, cc])
+        cells = nb[robot, slot]  # [P, 2]
+        c = self._cell
+        cx = (cells[:, 1] + 0.5) * c  # square centres [P]
+        cy = (H - cells[:, 0] - 0.5) * c
+        self._squares_key, self._squares_val = key, (robot, cells, cx, cy)
+        return self._squares_val
+
     # ------------------------------------------------------------------ per control period
-    def control_step(self, qpos_base: np.ndarray, qvel_base: np.ndarray, wheel_vel: np.ndarray) -> None:
-        """qpos_base float[N, 7] and qvel_base float[N, 6] of the free joints, wheel_vel float[N, 2] (rad/s)."""
+    def control_step(self, qpos_base: np.ndarray, qvel_base: np.ndarray, wheel_vel: np.ndarray,
+                     yaw: np.ndarray | None = None, cos_sin: tuple | None = None) -> tuple:  # fmt: skip
+        """qpos_base float[N, 7] and qvel_base float[N, 6] of the free joints, wheel_vel float[N, 2] (rad/s);
+        ``yaw`` float[N] (the heading of those quaternions) and ``cos_sin`` (its cosine and sine) when the caller
+        has them.  Returns (cos, sin) of the yaw, for the caller's controller."""
         s = self._int
         q = qpos_base[:, 3:7]
         # tilt: angle between the body's z axis and the world's (1 - 2 (qx^2 + qy^2) is z_body . z_world)
-        cz = np.clip(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0, 1.0)
+        cz = np.minimum(np.maximum(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0), 1.0)
         tilt = float(np.arccos(cz).max())
         # slip: wheel rim speed against the ground speed of the wheel's contact point (planar)
-        w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-        yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        v = qvel_base[:, 0] * np.cos(yaw) + qvel_base[:, 1] * np.sin(yaw)  # forward speed (world linear vel)
-        omega = qvel_base[:, 5]  # free joint angular velocity is in the body frame: z is the yaw rate when flat
-        ground = np.stack([v - omega * self._track / 2, v + omega * self._track / 2], -1)  # [N, 2]
-        slip = float(np.abs(wheel_vel * self._r - ground).max())
-        s["tilt"] = max(s["tilt"], tilt)
-        s["slip"] = max(s["slip"], slip)
+        if yaw is None:
+            w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+            yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        c, sn = cos_sin if cos_sin is not None else (np.cos(yaw), np.sin(yaw))
+        v = qvel_base[:, 0] * c + qvel_base[:, 1] * sn  # forward speed (world linear vel)
+        # free joint angular velocity is in the body frame: z is the yaw rate when flat
+        half = qvel_base[:, 5] * self._track / 2
+        rim = wheel_vel * self._r  # [N, 2] minus the ground speeds (v -/+ omega track / 2)
+        rim[:, 0] -= v - half
+        rim[:, 1] -= v + half
+        slip = float(np.abs(rim).max())
+        if tilt > s["tilt"]:
+            s["tilt"] = tilt
+        if slip > s["slip"]:
+            s["slip"] = slip
+        return c, sn
 
     # ------------------------------------------------------------------ record
     def take(self) -> dict:

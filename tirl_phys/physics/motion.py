@@ -99,12 +99,41 @@ def profile(distance: float, limits: Limits, duration: float, dt: float) -> Prof
         z = np.zeros(J)
         return Profile(0.0, float(duration), dt, z, z, z)
     traj = ruckig_trajectory(distance, limits, minimum_duration=duration)
-    samples = np.array([np.concatenate(traj.at_time(min(tk, traj.duration))) for tk in t])  # [J, 3]
-    pos, vel, acc = samples.T
+    pos, vel, acc = sample_trajectory(traj, np.minimum(t, traj.duration))
     pos[-1], vel[-1], acc[-1] = distance, 0.0, 0.0  # exact target at rest (sampling may end at duration exactly)
     for a in (pos, vel, acc):
         a.setflags(write=False)
     return Profile(float(distance), float(traj.duration), dt, pos, vel, acc)
+
+
+def sample_trajectory(traj: Trajectory, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A one-dof ruckig trajectory at times t float[J] (0 <= t <= duration) -> (pos, vel, acc) float[J] each.
+
+    The same numbers as ``traj.at_time`` sample by sample (ruckig's own evaluation: the phase by binary search
+    in the cumulative phase durations, then its integrate(t, p0, v0, a0, j) polynomial, past the last phase the
+    final state at constant acceleration), in numpy instead of one Python call per sample: a profile of a few
+    hundred samples took ~5 ms, and a realistic fleet of N robots asks for ~4 N profiles.  Times at or past
+    the end, and a trajectory of another shape (a brake phase, several sections), are sampled by ``at_time``."""
+    profiles = traj.profiles
+    pr = profiles[0][0] if len(profiles) == 1 and len(profiles[0]) == 1 else None
+    if pr is None or pr.brake.duration != 0.0 or len(pr.t) != 7:
+        samples = np.array([np.concatenate(traj.at_time(float(tk))) for tk in t])  # [J, 3]
+        return samples[:, 0].copy(), samples[:, 1].copy(), samples[:, 2].copy()
+    t_sum = np.cumsum(np.array(pr.t))  # [7] phase ends (ruckig's t_sum: a running sum, as cumsum)
+    P, V, A, Jk = (np.array(x, dtype=np.float64) for x in (pr.p, pr.v, pr.a, pr.j))
+    idx = np.searchsorted(t_sum, t, side="right")  # [J] phase of each time (std::upper_bound)
+    past = idx >= 7
+    k = np.minimum(idx, 6)
+    td = np.where(idx > 0, t - t_sum[np.maximum(idx - 1, 0)], t)
+    td = np.where(past, t - t_sum[-1], td)
+    p0, v0 = np.where(past, pr.pf, P[k]), np.where(past, pr.vf, V[k])
+    a0, j = np.where(past, pr.af, A[k]), np.where(past, 0.0, Jk[k])
+    pos = p0 + td * (v0 + td * (a0 / 2 + td * j / 6))
+    vel = v0 + td * (a0 + td * j / 2)
+    acc = a0 + td * j
+    for k in np.flatnonzero(t >= traj.duration):  # at the end ruckig returns its own final state (the last sample)
+        pos[k], vel[k], acc[k] = (float(x[0]) for x in traj.at_time(float(t[k])))
+    return pos, vel, acc
 
 
 def lockstep_duration(distances: np.ndarray, limits: Limits) -> float:

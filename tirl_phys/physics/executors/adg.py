@@ -155,6 +155,8 @@ class AdgSettings:
 
 
 IDLE, DELAY, TURN, GATE, MOVE, SETTLE, DONE = range(7)
+#: phases in which a robot is on its way (the deadlock detector's "moving"), indexed by phase
+_MOVING = np.array([False, True, True, False, True, True, False])
 
 
 class AdgExecutor(GridExecutor):
@@ -288,6 +290,20 @@ class GraphRun:
         home = cell_to_world(np.asarray(cells), sc.shape, self.c)
         self.hold = np.concatenate([home, self.yaw[:, None]], axis=1)  # [N, 3] reference while not moving
         self.prof: list = [None] * N  # (ref float[J, 3], vel float[J, 2], start clock)
+        # the same profiles for numpy over all robots: each one's rows in one bank of references / velocities
+        self.p_on = np.zeros(N, dtype=bool)  # robot i follows a profile
+        self.p_t0 = np.zeros(N)  # its start clock
+        self.p_last = np.zeros(N, dtype=np.int64)  # its last sample index (len - 1)
+        self.p_off = np.zeros(N, dtype=np.int64)  # its first row in the bank
+        self.bank_ref, self.bank_vel, self.bank_n = np.zeros((1024, 3)), np.zeros((1024, 2)), 0
+        # per robot, the plan step of each move, then a sentinel (past the last move): _plan_step, robot_steps
+        width = max((len(m) for m in self.moves), default=0) + 1
+        self.step_of = np.full((N, width), 1 << 30, dtype=np.int64)
+        for i, ms in enumerate(self.moves):
+            self.step_of[i, : len(ms)] = [mv.step for mv in ms]
+        self.n_moves = np.array([len(m) for m in self.moves], dtype=np.int64)
+        self.after_last = np.array([m[-1].step + 1 if m else 0 for m in self.moves], dtype=np.int64)
+        self.centres = cell_to_world(np.indices(sc.shape).transpose(1, 2, 0), sc.shape, self.c)  # [H, W, 2]
         self.gate_ok: set[tuple[int, int]] = set()  # latched dependencies (robot, move) whose deps are met
         self.radius = ex.agv.circumradius
         self.hl, self.hw = ex.agv.half_length, ex.agv.half_width
@@ -306,12 +322,12 @@ class GraphRun:
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> list[list]:
-        ex, N, phase = self.ex, self.N, self.phase
+        ex, phase = self.ex, self.phase
         while True:
             now = float(ex.data.time)
             est = ex._sensed()
             progressed = False
-            for i in range(N):
+            for i in self._due(now, est):
                 for _ in range(4):  # a few transitions per period (idle -> turn -> gate -> move)
                     go, p = self.handlers[phase[i]](i, now, est)
                     progressed = progressed or p
@@ -319,7 +335,7 @@ class GraphRun:
                         break
             # progress is motion along the plan: a robot turning, moving or settling, or delayed (a start skew, a
             # pause, held by a safety function), is on its way; only robots that all wait at gates are deadlocked
-            moving = bool(np.isin(phase, (DELAY, TURN, MOVE, SETTLE)).any())
+            moving = bool(_MOVING[phase].any())
             if progressed or moving or (self.layer is not None and self.layer.holding()):
                 self.last_progress = now
             if self.plan_mode:
@@ -333,24 +349,74 @@ class GraphRun:
         ex._yaw = self.yaw
         return self.reached
 
+    def _due(self, now: float, est: np.ndarray) -> np.ndarray:
+        """The robots whose phase handler can do anything this period, in robot order: every robot idle or at a
+        gate (a gate depends on the others), and those whose delay is over, whose profile has played out or that
+        may have settled (a superset of the settle test, which the handler makes exactly); every other handler
+        would return at once without a change, so skipping it changes nothing."""
+        phase, cfg = self.phase, self.cfg
+        due = (phase == IDLE) | (phase == GATE)
+        due |= (phase == DELAY) & ~(now + 1e-9 < self.until)
+        due |= ((phase == TURN) | (phase == MOVE)) & self._profiles_done()
+        settling = np.flatnonzero(phase == SETTLE)
+        if len(settling):
+            e, hold = est[settling], self.hold[settling]
+            dx, dy = hold[:, 0] - e[:, 0], hold[:, 1] - e[:, 1]
+            along = np.abs(np.cos(e[:, 2]) * dx + np.sin(e[:, 2]) * dy)
+            eth = np.abs(wrap_angle(hold[:, 2] - e[:, 2]))
+            slack = 1e-9  # the handler's scalar math may round differently: admit the borderline ones too
+            near = (along < cfg.settle_position + slack) & (eth < cfg.settle_heading + slack)
+            due[settling] = near | (now - self.settle_t0[settling] >= cfg.step_timeout - 1e-9 - slack)
+        return np.flatnonzero(due)
+
+    def _profiles_done(self) -> np.ndarray:
+        """bool[N]: the robot's turn or move profile has played out (``_profile_done`` for every robot at once)."""
+        return self.p_on & ((self.clock - self.p_t0 + 1e-9).astype(np.int64) >= self.p_last)
+
     def robot_steps(self) -> np.ndarray:
         """int[N]: the plan step of the move each robot is executing (in a merged run, of the cell it crosses), or
         about to start; past its last move, one more than its last step."""
-        out = np.zeros(self.N, dtype=np.int64)
-        for i in range(self.N):
-            ms, k = self.moves[i], int(self.nxt[i])
-            if k >= len(ms):
-                out[i] = ms[-1].step + 1 if ms else 0
-                continue
-            end = int(self.run_end[i])
-            if self.phase[i] == MOVE and end > k:  # a merged straight run: the cell it is crossing
-                ref, _, t0 = self.prof[i]
-                j = min(int(self.clock[i] - t0 + 1e-9), len(ref) - 1)
-                k += min(int(math.hypot(*(ref[j, :2] - ref[0, :2])) / self.c), end - k)
-            elif self.phase[i] == SETTLE:
-                k = end
-            out[i] = ms[k].step
-        return out
+        N = self.N
+        k = np.minimum(self.nxt, self.n_moves)  # the sentinel column past the last move
+        end = self.run_end
+        settle = (self.phase == SETTLE) & (k < self.n_moves)
+        k = np.where(settle, end, k)
+        for i in np.flatnonzero((self.phase == MOVE) & (end > k) & (k < self.n_moves)):
+            ref, _, t0 = self.prof[i]  # a merged straight run: the cell it is crossing
+            j = min(int(self.clock[i] - t0 + 1e-9), len(ref) - 1)
+            k[i] += min(int(math.hypot(*(ref[j, :2] - ref[0, :2])) / self.c), int(end[i]) - int(k[i]))
+        out = self.step_of[np.arange(N), k]
+        return np.where(self.nxt >= self.n_moves, self.after_last, out)
+
+    def _set_profile(self, i: int, ref: np.ndarray, vel: np.ndarray) -> None:
+        """Robot i follows ``ref`` float[J, 3] / ``vel`` float[J, 2] from its clock now (also into the bank)."""
+        self.prof[i] = (ref, vel, self.clock[i])
+        J = len(ref)
+        if self.bank_n + J > len(self.bank_ref):
+            self._compact(J)
+        n = self.bank_n
+        self.bank_ref[n : n + J] = ref
+        self.bank_vel[n : n + J] = vel
+        self.p_on[i], self.p_t0[i], self.p_last[i], self.p_off[i] = True, self.clock[i], J - 1, n
+        self.bank_n = n + J
+
+    def _compact(self, extra: int) -> None:
+        """Make room for ``extra`` rows: keep only the profiles in use, in a bank twice their size or more."""
+        on = np.flatnonzero(self.p_on)
+        rows = sum(int(self.p_last[i]) + 1 for i in on)
+        size = max(2 * (rows + extra), 1024)
+        ref, vel = np.zeros((size, 3)), np.zeros((size, 2))
+        n = 0
+        for i in on:
+            a, J = int(self.p_off[i]), int(self.p_last[i]) + 1
+            ref[n : n + J], vel[n : n + J] = self.bank_ref[a : a + J], self.bank_vel[a : a + J]
+            self.p_off[i] = n
+            n += J
+        self.bank_ref, self.bank_vel, self.bank_n = ref, vel, n
+
+    def _clear_profile(self, i: int) -> None:
+        self.prof[i] = None
+        self.p_on[i] = False
 
     def _period(self) -> None:
         """One control period: command this period's references, then its physics steps."""
@@ -361,45 +427,38 @@ class GraphRun:
         else:  # the command is for the reference one nominal actuation delay ahead (both in one pass)
             ref_now, vel_now, ahead = self._refs_ahead(self.layer.ahead())
             ex._command(ref_now, vel_now, ahead)
-        for s in range(1, self.sub + 1):
+
+        def ref_at(s: int) -> np.ndarray:
             # the reference is only needed at the physics step that records a sample
             due = float(ex.data.time) + cfg.sim_dt >= ex._next_record - 1e-9
-            ex._physics_step(self._refs(s)[0] if due else ref_now)
+            return self._refs(s + 1)[0] if due else ref_now
+
+        ex._steps(self.sub, ref_at)
         self.tick += 1
         self.clock += self.sub if self.layer is None else self.sub * self.layer.rate
 
     def _refs(self, offset: int, ahead: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Every robot's reference pose / velocity ``offset`` (+ ``ahead[i]``) physics steps into this period."""
         ref_now, vel_now = self.hold.copy(), self.zero.copy()
-        for i in range(self.N):
-            if self.prof[i] is not None:
-                ref, vel, t0 = self.prof[i]
-                j = int(self.clock[i] - t0 + 1e-9) + offset + (0 if ahead is None else int(ahead[i]))
-                j = min(j, len(ref) - 1)
-                ref_now[i] = ref[j]
-                vel_now[i] = vel[j]
+        on = np.flatnonzero(self.p_on)
+        if len(on):
+            j = (self.clock[on] - self.p_t0[on] + 1e-9).astype(np.int64) + offset  # int(): truncation, as here
+            if ahead is not None:
+                j += ahead[on].astype(np.int64)
+            rows = self.p_off[on] + np.minimum(j, self.p_last[on])
+            ref_now[on] = self.bank_ref[rows]
+            vel_now[on] = self.bank_vel[rows]
         return ref_now, vel_now
 
     def _refs_ahead(self, ahead: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
         """The references now and ``ahead[i]`` physics steps later, in one pass over the robots."""
-        ref_now, vel_now = self.hold.copy(), self.zero.copy()
-        ref_a, vel_a = self.hold.copy(), self.zero.copy()
-        for i in range(self.N):
-            if self.prof[i] is not None:
-                ref, vel, t0 = self.prof[i]
-                j = int(self.clock[i] - t0 + 1e-9)
-                last = len(ref) - 1
-                ref_now[i], vel_now[i] = ref[min(j, last)], vel[min(j, last)]
-                k = min(j + int(ahead[i]), last)
-                ref_a[i], vel_a[i] = ref[k], vel[k]
-        return ref_now, vel_now, (ref_a, vel_a)
+        ref_now, vel_now = self._refs(0)
+        return ref_now, vel_now, self._refs(0, ahead)
 
     def _plan_step(self) -> None:
         """Plan mode: the trace's step is the lowest plan step any robot has still to start."""
-        moves, nxt = self.moves, self.nxt
-        steps = [moves[i][nxt[i]].step if nxt[i] < len(moves[i]) else 1 << 30 for i in range(self.N)]
-        s_min = min(steps)
-        self.ex._step = int(s_min) if s_min < (1 << 30) else max((m[-1].step + 1 for m in moves if m), default=0)
+        s_min = int(self.step_of[np.arange(self.N), np.minimum(self.nxt, self.n_moves)].min(initial=1 << 30))
+        self.ex._step = s_min if s_min < (1 << 30) else int(self.after_last.max(initial=0))
 
     def _deadlock_text(self) -> str:
         st, moves, nxt = self.st, self.moves, self.nxt
@@ -419,9 +478,9 @@ class GraphRun:
     def _dep_met(self, i: int, k: int) -> bool:
         if (i, k) in self.gate_ok:
             return True
-        sc, c, moves, nxt, phase, run_end = self.sc, self.c, self.moves, self.nxt, self.phase, self.run_end
+        moves, nxt, phase, run_end = self.moves, self.nxt, self.phase, self.run_end
         mv = moves[i][k]
-        centre = cell_to_world(np.array(mv.dst), sc.shape, c)
+        centre = self.centres[mv.dst]  # cell_to_world(mv.dst), from the table
         est = self.ex._sensed()
         for j, L in mv.deps:
             if L < 0:
@@ -431,7 +490,7 @@ class GraphRun:
             if not (phase[j] in (MOVE, SETTLE) and nxt[j] <= L <= run_end[j]):
                 return False
             lm = moves[j][L]
-            u = cell_to_world(np.array(lm.dst), sc.shape, c) - centre  # j's direction of travel
+            u = self.centres[lm.dst] - centre  # j's direction of travel
             rel = est[j, :2] - centre
             if rel @ u <= 0:
                 return False  # not yet past c's centre
@@ -472,7 +531,7 @@ class GraphRun:
         ref[:, 2] = self.yaw[i]
         vel = np.zeros((p.num_samples, 2))
         vel[:, 0] = p.vel * direction
-        self.prof[i] = (ref, vel, self.clock[i])
+        self._set_profile(i, ref, vel)
         self.run_end[i] = k1
         self.phase[i] = MOVE
         if k1 > k0:
@@ -497,7 +556,7 @@ class GraphRun:
         ref[:, 2] = yaw[i] + math.copysign(1.0, delta) * p.pos
         vel = np.zeros((p.num_samples, 2))
         vel[:, 1] = math.copysign(1.0, delta) * p.vel
-        self.prof[i] = (ref, vel, self.clock[i])
+        self._set_profile(i, ref, vel)
         yaw[i] = wrap_angle(yaw[i] + delta)
         self.phase[i] = TURN
 
@@ -530,7 +589,7 @@ class GraphRun:
         if not self._profile_done(i):
             return False
         self.hold[i] = self.prof[i][0][-1]
-        self.prof[i] = None
+        self._clear_profile(i)
         self.phase[i] = then
         return True
 

@@ -41,7 +41,7 @@ from ...rollout import decision_step, new_decision_state, rollout
 from ...rules import default_max_steps
 from ...scenario import Scenario
 from ..agv import AgvParams
-from ..control import Gains, body_command, wheel_speeds, yaw_from_quat
+from ..control import Gains, wheel_command, yaw_from_quat
 from ..fleet import Fleet, apply_fleet
 from ..localisation import make_estimator
 from ..monitor import Monitor
@@ -245,6 +245,10 @@ class Executor:
             self._tick = 0
         if self.safety is not None:
             self.safety.reset()  # the safety layer (tirl_phys.physics.safety), when one is attached
+        # physics steps may run in one mj_step(nstep) call while the monitor proves nothing is within reach: only
+        # when the watched contacts are the chassis boxes the monitor bounds (no unplanned obstacles in the scene)
+        self._batch_ok = self.safety is None or not getattr(self.safety, "drops", ())
+        self._timestep = float(self.model.opt.timestep)
         self._check_contacts()  # robots placed overlapping touch before the first physics step
         self._record()
         self._bar = None
@@ -260,8 +264,10 @@ class Executor:
         t = self.data.time
         if self._pose_at != t:
             q = self.data.qpos[self._qidx]  # [N, 7]
-            self._pose_now = np.concatenate([q[:, :2], yaw_from_quat(q[:, 3:7])[:, None]], axis=1)
-            self._pose_at = t
+            pose = np.empty((self._N, 3))
+            pose[:, :2] = q[:, :2]
+            pose[:, 2] = yaw_from_quat(q[:, 3:7])
+            self._q_now, self._pose_now, self._pose_at = q, pose, t
         return self._pose_now
 
     def _sensed(self) -> np.ndarray:
@@ -299,8 +305,7 @@ class Executor:
             vel = np.concatenate([vel, np.zeros((pad,) + vel.shape[1:])])
         for j in range(0, ref.shape[0] - 1, sub):
             self._command(ref[j], vel[j])
-            for s in range(1, sub + 1):
-                self._physics_step(ref[j + s])
+            self._steps(sub, ref[j + 1 : j + sub + 1].__getitem__)
 
     def _command(self, ref: np.ndarray, vel: np.ndarray, ahead: tuple | None = None) -> None:
         """One control period: sense (estimator), monitor tilt / slip, command the wheels (through the delay line).
@@ -308,16 +313,19 @@ class Executor:
         With a safety layer: its one call per period (scanner, safety functions, the estimate predicted over the
         nominal actuation delay); ``ahead``: the reference that far ahead, which the command is for."""
         agv, d = self.agv, self.data
+        pose = self._pose()
         if self._estimator is not None:
-            self._estimator.update(self._pose(), d.qpos[self._wheel_qadr])
-        self.monitor.control_step(d.qpos[self._qidx], d.qvel[self._vidx], d.qvel[self._wheel_vadr])
+            self._estimator.update(pose, d.qpos[self._wheel_qadr])
+        cs = self.monitor.control_step(self._q_now, d.qvel[self._vidx], d.qvel[self._wheel_vadr], pose[:, 2])
         sensed = self._sensed()
         if self.safety is not None:
             sensed = self.safety.control_period(sensed, ref, vel)
             if ahead is not None and self.safety.enabled:
                 ref, vel = ahead[0], ahead[1] * self.safety.rate[:, None]
-        cmd = body_command(sensed, ref, vel, self.config.gains)  # [N, 2]
-        self._drive(wheel_speeds(cmd, agv.wheel_radius, agv.track, agv.max_wheel_speed))
+        # the monitor's cos / sin of the true yaw serve the controller when it steers on the true pose
+        cs = cs if sensed is pose else None
+        self._drive(wheel_command(sensed, ref, vel, self.config.gains, agv.wheel_radius, agv.track,
+                                  agv.max_wheel_speed, cs))  # fmt: skip
 
     def _drive(self, wheels: np.ndarray) -> None:
         """Wheel speed commands float[N, 2] to the servos, through the fleet's actuation delay line when it has one."""
@@ -343,6 +351,41 @@ class Executor:
         wake = (self.data.tree_awake[tree] == 0) & (np.abs(wheels).max(axis=1) > WAKE_BELOW)
         if wake.any():
             self.data.qvel[self._vidx[wake, 5]] += 1e-12
+
+    def _steps(self, count: int, ref_at) -> None:
+        """``count`` physics steps of one control period (the commands stay as they are); ``ref_at(s)``: the
+        reference at step s (0-based), asked for just before the step runs and recorded if that step records.
+
+        Steps after which nothing is due (no monitor check, no sample, no contact open) run in one
+        ``mj_step(nstep)`` call: the same physics, step for step, without Python between them."""
+        s = 0
+        while s < count:
+            k = self._free_steps(count - s)
+            if k:
+                t0 = time.perf_counter()
+                mujoco.mj_step(self.model, self.data, k)
+                self._physics_wall += time.perf_counter() - t0
+                self.monitor.skip(k)
+                s += k
+            else:
+                self._physics_step(ref_at(s))
+                s += 1
+
+    def _free_steps(self, limit: int) -> int:
+        """How many of the next ``limit`` physics steps need nothing after them: the monitor skips them (every
+        footprint provably farther than its exact band from everything, so no chassis contact can begin), no
+        contact is open and no sample falls due (MuJoCo advances time by adding the timestep, as here)."""
+        if self._active or not self._batch_ok:
+            return 0
+        n = min(limit, self.monitor.free_steps(self._N))
+        t, dt, due = float(self.data.time), self._timestep, self._next_record - 1e-9
+        k = 0
+        while k < n:
+            t += dt
+            if t >= due:
+                break
+            k += 1
+        return k
 
     def _physics_step(self, ref_now: np.ndarray) -> None:
         m, d = self.model, self.data

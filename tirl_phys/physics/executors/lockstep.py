@@ -188,6 +188,5 @@ class LockstepExecutor(GridExecutor):
             ):
                 break
             self._command(final, zero)
-            for _ in range(cfg.substeps):
-                self._physics_step(final)
+            self._steps(cfg.substeps, lambda s: final)
         self._settle.append(elapsed)
