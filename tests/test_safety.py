@@ -172,6 +172,36 @@ def test_localisation_watchdog_stops_creeps_and_reports_stuck():
     assert _update(h, 0.0, moving=5.1)[0] == 0.0 and "without a correction" in h.events[0]["cause"]
 
 
+def test_fleet_safety_functions_equal_each_robot_on_its_own():
+    """The fleet-wide (vectorised) state machine equals N one-robot machines fed each robot's inputs: the same
+    targets every period and the same events, over random inputs that pass through every rule."""
+    N, spec = 6, SafetySpec(hold_time=0.05, following_time=0.03, slip_time=0.03, stuck_time=0.4, code_time=0.2)
+    rng = np.random.default_rng(7)
+    fleet = SafetyFunctions(N, spec, 0.5)
+    alone = [SafetyFunctions(1, spec, 0.5) for _ in range(N)]
+    since, moving = np.zeros(N), np.zeros(N)
+    for k in range(600):
+        t = k * 0.01
+        prot, warn = rng.random(N) < 0.15, rng.random(N) < 0.3
+        follow, slip = rng.choice([0.0, 0.02, 0.1], N), rng.choice([0.0, 0.05, 0.3], N)
+        code = rng.random(N) < 0.05
+        since = np.where(code, 0.0, since + rng.uniform(0, 0.03, N))
+        moving = np.where(code, 0.0, moving + 0.01)
+        seen = [f"robot {j}" if p else "" for j, p in enumerate(prot | warn)]
+        tf = fleet.update(t, 0.01, prot, warn, seen, follow, slip, since, moving, code)
+        for i, f in enumerate(alone):
+            one = f.update(t, 0.01, prot[i : i + 1], warn[i : i + 1], [seen[i]], follow[i : i + 1], slip[i : i + 1],
+                           since[i : i + 1], moving[i : i + 1], code[i : i + 1])  # fmt: skip
+            assert one[0] == tf[i], (k, i)
+    kinds = {e["kind"] for e in fleet.events}
+    assert {"protective_stop", "slowdown", "following_error", "wheel_slip", "navigation_fault", "creep"} <= kinds
+    assert {"relocalised", "stuck", "protective_stop_end", "following_error_end"} <= kinds
+    for i, f in enumerate(alone):
+        mine = [{**e, "robot": i} for e in f.events]
+        assert [e for e in fleet.events if e["robot"] == i] == mine
+    assert sorted(fleet.stuck) == sorted((i, w) for i, f in enumerate(alone) for _, w in f.stuck)
+
+
 def test_obstacle_spec_checks_and_seeded_sampling(tmp_path):
     sc = _scenario()
     spec = ObstacleSpec(drops=({"kind": "person", "cell": [0, 1], "time": 2.0},), random=2)

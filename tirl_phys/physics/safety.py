@@ -179,6 +179,9 @@ def ground_slip(yaw: np.ndarray, qvel_base: np.ndarray, wheel_vel: np.ndarray, w
 
 # ---------------------------------------------------------------------------------------------- the state machine
 RUN, STOPPED = 0, 1
+#: the latched faults (SafetyFunctions.code indexes this)
+FAULTS = ("", "following_error", "wheel_slip", "navigation_fault", "stuck")
+FOLLOWING, SLIP, NAV, STUCK = 1, 2, 3, 4
 
 
 class SafetyFunctions:
@@ -199,7 +202,7 @@ class SafetyFunctions:
         self.clear_since = np.full(N, -np.inf)  # time the protective field became clear
         self.stop_since = np.full(N, np.inf)
         self.warn = np.zeros(N, dtype=bool)
-        self.fault = np.array([""] * N, dtype=object)  # "", following_error, wheel_slip, navigation_fault, stuck
+        self.code = np.zeros(N, dtype=np.int8)  # the latched fault, an index into FAULTS (0: none)
         self.fault_since = np.zeros(N)
         self.creep = np.zeros(N, dtype=bool)
         self.creep_from = np.zeros(N)  # odometry distance since the last code when the creep began
@@ -210,6 +213,11 @@ class SafetyFunctions:
     def _log(self, t: float, i: int, kind: str, cause: str, **extra) -> None:
         self.events.append({"time": round(float(t), 4), "robot": int(i), "kind": kind, "cause": cause, **extra})
 
+    @property
+    def fault(self) -> np.ndarray:
+        """Each robot's latched fault object[N]: "", following_error, wheel_slip, navigation_fault or stuck."""
+        return np.array(FAULTS, dtype=object)[self.code]
+
     def update(self, t: float, dt: float, protective: np.ndarray, warning: np.ndarray, seen: list[str],
                follow_err: np.ndarray, slip: np.ndarray, since_code: np.ndarray | None,
                moving_since_code: np.ndarray | None, code_read: np.ndarray | None) -> np.ndarray:  # fmt: skip
@@ -217,107 +225,133 @@ class SafetyFunctions:
         seen: per robot what the nearest object in its fields is ("" none); follow_err float[N] (m);
         slip float[N] (m/s); since_code float[N] (cells of odometry since the last floor code), moving_since_code
         float[N] (s moving since it), code_read bool[N] (a code read this period); the last three None without
-        floor-code localisation.  Returns the drive speed targets float[N] (m/s, inf: no limit)."""
+        floor-code localisation.  Returns the drive speed targets float[N] (m/s, inf: no limit).
+
+        Vectorised over the robots (they are independent): each rule below is one mask over the fleet, applied
+        in the order a robot's own rules apply; a period's events are logged in robot order."""
         sp, N = self.spec, self.N
         target = np.full(N, np.inf)
-        # only robots with something going on take the per-robot path (most robots, most periods, have nothing)
-        busy = protective | warning | self.stop | self.warn | (self.fault != "") | self.creep
-        busy |= (follow_err > sp.following_error) | (self.follow_t > 0) | (slip > sp.slip_limit) | (self.slip_t > 0)
-        if since_code is not None:
-            busy |= (since_code > sp.code_distance) | (moving_since_code > sp.code_time) | (code_read & self.creep)
-        for i in np.flatnonzero(busy):
-            if self.fault[i] == "stuck":
-                target[i] = 0.0
-                continue
-            # protective field
-            if protective[i]:
-                self.clear_since[i] = np.inf
-                if not self.stop[i]:
-                    self.stop[i] = True
-                    self.stop_since[i] = t
-                    self._log(t, i, "protective_stop", seen[i] or "object")
-            elif self.stop[i]:
-                if not np.isfinite(self.clear_since[i]):
-                    self.clear_since[i] = t
-                if t - self.clear_since[i] >= sp.hold_time - 1e-9:
-                    self.stop[i] = False
-                    self._log(t, i, "protective_stop_end", "clear", duration=round(t - self.stop_since[i], 4))
-            if self.stop[i] and t - self.stop_since[i] > sp.stuck_time:
-                self._give_up(t, i, f"protective stop for {sp.stuck_time:g} s ({seen[i] or 'object'} in the field)")
-                target[i] = 0.0
-                continue
-            # warning field
-            if warning[i] and not self.warn[i]:
-                self.warn[i] = True
-                self._log(t, i, "slowdown", seen[i] or "object")
-            elif not warning[i] and self.warn[i]:
-                self.warn[i] = False
-                self._log(t, i, "slowdown_end", "clear")
-            # following error / wheel slip
-            self.follow_t[i] = self.follow_t[i] + dt if follow_err[i] > sp.following_error else 0.0
-            self.slip_t[i] = self.slip_t[i] + dt if slip[i] > sp.slip_limit else 0.0
-            if not self.fault[i]:
-                if self.follow_t[i] >= sp.following_time - 1e-9:
-                    self._fault(t, i, "following_error", f"{follow_err[i]:.3f} m from the reference")
-                elif self.slip_t[i] >= sp.slip_time - 1e-9:
-                    self._fault(t, i, "wheel_slip", f"{slip[i]:.3f} m/s wheel slip")
-            elif self.fault[i] in ("following_error", "wheel_slip") and t - self.fault_since[i] >= sp.hold_time:
-                ok = (
-                    follow_err[i] < 0.5 * sp.following_error
-                    if self.fault[i] == "following_error"
-                    else slip[i] < 0.5 * sp.slip_limit
+        code = self.code
+        over_f, over_s = follow_err > sp.following_error, slip > sp.slip_limit
+        # most robots, most periods, have nothing going on but (at most) their warning field: then only the
+        # slowdowns change (the full rules below would give the same, at several times the cost)
+        other = protective | self.stop | self.creep | (code != 0) | over_f | over_s
+        other |= (self.follow_t > 0) | (self.slip_t > 0)
+        odo = since_code is not None
+        if odo:
+            other |= (since_code > sp.code_distance) | (moving_since_code > sp.code_time)
+        if not other.any():
+            flip = warning != self.warn
+            if flip.any():
+                for i in np.flatnonzero(flip):
+                    if warning[i]:
+                        self._log(t, i, "slowdown", seen[i] or "object")
+                    else:
+                        self._log(t, i, "slowdown_end", "clear")
+                self.warn = warning.copy()
+            target[self.warn] = sp.warning_speed
+            return target
+        log: list = []  # (robot, rule, kind, cause, extra): sorted by robot, then rule, and logged
+        alive = code != STUCK  # robots still driving (one that gives up this period leaves the later rules)
+        # protective field
+        hit = protective & alive
+        self.clear_since[hit] = np.inf
+        start = hit & ~self.stop
+        if start.any():
+            self.stop_since[start] = t
+            self.stop |= start
+            log += [(i, 0, "protective_stop", seen[i] or "object", {}) for i in np.flatnonzero(start)]
+        clear = ~protective & alive & self.stop
+        if clear.any():
+            self.clear_since[clear & np.isinf(self.clear_since)] = t
+            end = clear & (t - self.clear_since >= sp.hold_time - 1e-9)
+            self.stop &= ~end
+            log += [(i, 1, "protective_stop_end", "clear", {"duration": round(t - self.stop_since[i], 4)})
+                    for i in np.flatnonzero(end)]  # fmt: skip
+        give_up = alive & self.stop & (t - self.stop_since > sp.stuck_time)
+        if give_up.any():
+            for i in np.flatnonzero(give_up):
+                what = seen[i] or "object"
+                self._give_up_logged(t, i, 2, log, f"protective stop for {sp.stuck_time:g} s ({what} in the field)")
+            alive &= ~give_up
+        # warning field
+        flip = alive & (warning != self.warn)
+        if flip.any():
+            for i in np.flatnonzero(flip):
+                log.append(
+                    (i, 3, "slowdown", seen[i] or "object", {}) if warning[i] else (i, 4, "slowdown_end", "clear", {})
                 )
-                if ok:
-                    self._log(t, i, f"{self.fault[i]}_end", "cleared", duration=round(t - self.fault_since[i], 4))
-                    self.fault[i] = ""
-            # localisation watchdog
-            if since_code is not None:
-                if code_read[i] and (self.creep[i] or self.fault[i] == "navigation_fault"):
-                    self._log(t, i, "relocalised", "floor code read", duration=round(t - self.fault_since[i], 4))
-                    self.creep[i] = False
-                    if self.fault[i] == "navigation_fault":
-                        self.fault[i] = ""
-                elif not self.fault[i] and not self.creep[i]:
-                    if since_code[i] > sp.code_distance:
-                        self._fault(
-                            t, i, "navigation_fault", f"missed the expected floor code ({since_code[i]:.2f} cells)"
-                        )
-                        self.creep_from[i] = since_code[i]
-                    elif moving_since_code[i] > sp.code_time:
-                        self._fault(t, i, "navigation_fault", f"{moving_since_code[i]:.1f} s without a correction")
-                        self.creep_from[i] = since_code[i]
-                elif self.fault[i] == "navigation_fault" and t - self.fault_since[i] >= sp.hold_time:
-                    self.fault[i] = ""
-                    self.creep[i] = True  # stopped and held: now creep on to the next code
-                    self._log(t, i, "creep", "re-localising")
-                if self.creep[i] and since_code[i] - self.creep_from[i] > sp.creep_distance:
-                    self._give_up(t, i, f"no floor code within {sp.creep_distance:g} cells of creeping")
-                    target[i] = 0.0
-                    continue
-            # the drive's target
-            if self.fault[i] or self.stop[i]:
-                target[i] = 0.0
-            elif self.creep[i]:
-                target[i] = sp.creep_speed
-            elif self.warn[i]:
-                target[i] = sp.warning_speed
+            self.warn = np.where(flip, warning, self.warn)
+        # following error / wheel slip (a robot's timers only run while its condition holds)
+        self.follow_t = np.where(over_f & alive, self.follow_t + dt, np.where(alive, 0.0, self.follow_t))
+        self.slip_t = np.where(over_s & alive, self.slip_t + dt, np.where(alive, 0.0, self.slip_t))
+        was = code.copy()
+        none = alive & (was == 0)
+        fe = none & (self.follow_t >= sp.following_time - 1e-9)
+        ws = none & ~fe & (self.slip_t >= sp.slip_time - 1e-9)
+        for i in np.flatnonzero(fe):
+            self._fault_logged(t, i, FOLLOWING, 5, log, f"{follow_err[i]:.3f} m from the reference")
+        for i in np.flatnonzero(ws):
+            self._fault_logged(t, i, SLIP, 5, log, f"{slip[i]:.3f} m/s wheel slip")
+        latched = alive & ((was == FOLLOWING) | (was == SLIP))
+        if latched.any():
+            ok = latched & (t - self.fault_since >= sp.hold_time)
+            ok &= np.where(was == FOLLOWING, follow_err < 0.5 * sp.following_error, slip < 0.5 * sp.slip_limit)
+            for i in np.flatnonzero(ok):
+                log.append((i, 6, f"{FAULTS[was[i]]}_end", "cleared", {"duration": round(t - self.fault_since[i], 4)}))
+            code[ok] = 0
+        # localisation watchdog
+        if odo:
+            nav = code == NAV
+            reloc = alive & code_read & (self.creep | nav)
+            if reloc.any():
+                log += [(i, 7, "relocalised", "floor code read", {"duration": round(t - self.fault_since[i], 4)})
+                        for i in np.flatnonzero(reloc)]  # fmt: skip
+                self.creep &= ~reloc
+                code[reloc & nav] = 0
+            idle = alive & ~reloc & (code == 0) & ~self.creep
+            missed = idle & (since_code > sp.code_distance)
+            late = idle & ~missed & (moving_since_code > sp.code_time)
+            for i in np.flatnonzero(missed):
+                self._fault_logged(t, i, NAV, 8, log, f"missed the expected floor code ({since_code[i]:.2f} cells)")
+            for i in np.flatnonzero(late):
+                self._fault_logged(t, i, NAV, 8, log, f"{moving_since_code[i]:.1f} s without a correction")
+            self.creep_from = np.where(missed | late, since_code, self.creep_from)
+            creep = alive & ~reloc & nav & (t - self.fault_since >= sp.hold_time)
+            if creep.any():
+                code[creep] = 0
+                self.creep |= creep  # stopped and held: now creep on to the next code
+                log += [(i, 9, "creep", "re-localising", {}) for i in np.flatnonzero(creep)]
+            lost = alive & self.creep & (since_code - self.creep_from > sp.creep_distance)
+            if lost.any():
+                for i in np.flatnonzero(lost):
+                    self._give_up_logged(t, i, 10, log, f"no floor code within {sp.creep_distance:g} cells of creeping")
+                alive &= ~lost
+        # the drive's target
+        target[alive & self.warn] = sp.warning_speed
+        target[alive & self.creep] = sp.creep_speed
+        target[~alive | (code != 0) | self.stop] = 0.0
+        if log:
+            log.sort(key=lambda e: (e[0], e[1]))
+            for i, _, kind, cause, extra in log:
+                self._log(t, i, kind, cause, **extra)
         return target
 
-    def _fault(self, t: float, i: int, kind: str, detail: str) -> None:
-        self.fault[i] = kind
+    def _fault_logged(self, t: float, i: int, code: int, rule: int, log: list, detail: str) -> None:
+        self.code[i] = code
         self.fault_since[i] = t
-        self._log(t, i, kind, detail)
+        log.append((i, rule, FAULTS[code], detail, {}))
 
-    def _give_up(self, t: float, i: int, why: str) -> None:
-        self.fault[i] = "stuck"
+    def _give_up_logged(self, t: float, i: int, rule: int, log: list, why: str) -> None:
+        self.code[i] = STUCK
         self.fault_since[i] = t
         self.stuck.append((int(i), why))
-        self._log(t, i, "stuck", why)
+        log.append((i, rule, "stuck", why, {}))
 
     def cause(self, i: int) -> str:
         """Why robot i's drive is limited now ("" when it is not)."""
-        if self.fault[i]:
-            return str(self.fault[i])
+        if self.code[i]:
+            return FAULTS[self.code[i]]
         if self.stop[i]:
             return "protective_stop"
         if self.creep[i]:

@@ -147,12 +147,12 @@ class Scanner:
         (the largest field) and read inf.
         ``active`` bool[N]: only these robots scan (the others' fields are off: standing robots); all by default.
         ``sector`` float[N] (+1 forward, -1 backward, 0 all around) with ``half_angle`` (rad): the beams outside
-        +-half_angle of that direction are not cast (they read inf): a travel field only uses the beams that
-        can reach it, so a moving robot casts a third of them (the batched caster only).  ``lane`` (m, with
-        ``sector``): those beams only see the geoms that reach into the lane ``|y| <= lane`` of the robot's frame
-        (its travel field's width): a return there, and anything in front of one, lies in that lane (the ray
-        from the centre to it does), so the field's returns are the full scan's; beams that would only hit a
-        geom beside the lane read inf.
+        +-half_angle of that direction read inf: a travel field only uses the beams that can reach it, so a
+        moving robot's rays are only tested against the geoms in its sector (the batched caster only).
+        ``lane`` (m, with ``sector``): those beams only see the geoms that reach into the lane ``|y| <= lane`` of
+        the robot's frame (its travel field's width): a return there, and anything in front of one, lies in that
+        lane (the ray from the centre to it does), so the field's returns are the full scan's; beams that would
+        only hit a geom beside the lane read inf.
         ``data`` must hold the current kinematics (after mj_step / mj_forward)."""
         if time is not None:
             if not self.due(time):
@@ -253,8 +253,7 @@ class Scanner:
             return
         sec = np.zeros(N) if sector is None or half_angle >= math.pi else np.asarray(sector, dtype=np.float64)
         full = sec[ri] == 0
-        if full.any():
-            self._cast(pose, gpos, gmat, G, size, typ, ri[full], gi[full], np.arange(self.spec.beams), reach)
+        use, allowed = np.ones(len(ri), dtype=bool), None  # pairs to cast; beams each pair may use (None: all)
         if not full.all():
             # beams within +-half_angle of the travel direction, and geoms whose bounding circle reaches that sector
             pa, pr, pg = ai[~full], ri[~full], gi[~full]
@@ -281,15 +280,20 @@ class Scanner:
                         + np.abs(ux[upright] * gmat[g, 0, 1] + uy[upright] * gmat[g, 1, 1]) * size[g, 1]
                     )
                 keep &= across - ext <= lane + 1e-9
-            for sgn in (1.0, -1.0):
-                centre = 0.0 if sgn > 0 else math.pi
-                idx = np.flatnonzero(np.abs((self.angles - centre + math.pi) % (2 * math.pi) - math.pi) <= half_angle)
-                sel = keep & (sign == sgn)
-                if sel.any() and len(idx):
-                    self._cast(pose, gpos, gmat, G, size, typ, pr[sel], pg[sel], idx, reach)
+            use[~full] = keep
+            fwd, rev = (
+                np.abs((self.angles - c + math.pi) % (2 * math.pi) - math.pi) <= half_angle for c in (0, math.pi)
+            )
+            allowed = np.ones((len(ri), self.spec.beams), dtype=bool)  # [P, B]
+            allowed[~full] = np.where((sign > 0)[:, None], fwd[None], rev[None])
+            allowed = allowed[use]
+        # one cast for every pair (the beam sets differ per robot: the sizes are small, the calls are what costs)
+        self._cast(pose, gpos, gmat, G, size, typ, ri[use], gi[use], np.arange(self.spec.beams), reach, allowed)
 
-    def _cast(self, pose, gpos, gmat, G, size_all, typ_all, ri, gi, beams: np.ndarray, reach: np.ndarray) -> None:
-        """Cast beams int[K] of the pairs (robot ri, geom gi: sorted by robot) and write the robots' ranges."""
+    def _cast(self, pose, gpos, gmat, G, size_all, typ_all, ri, gi, beams: np.ndarray, reach: np.ndarray,
+              allowed: np.ndarray | None = None) -> None:  # fmt: skip
+        """Cast beams int[K] of the pairs (robot ri, geom gi: sorted by robot) and write the robots' ranges;
+        ``allowed`` bool[P, K]: the beams each pair may use (the others read inf), None: all."""
         if len(ri) == 0:
             return
         h = self.spec.height
@@ -317,6 +321,8 @@ class Scanner:
                 elif len(sel):
                     t[sel] = fn(lo[sel], [x[sel] for x in ld], size[sel])
         t[~(t <= reach[ri, None])] = np.inf
+        if allowed is not None:
+            t[~allowed] = np.inf
         starts = np.concatenate(([0], np.flatnonzero(ri[1:] != ri[:-1]) + 1))  # first pair of each robot
         robots = ri[starts]
         best = np.minimum.reduceat(t, starts, axis=0)  # [n, K]
