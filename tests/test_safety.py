@@ -22,6 +22,7 @@ from tirl_phys.physics.safety import (
     SafetyFunctions,
     SafetySpec,
     field_hits,
+    field_hits_ranges,
     field_lengths,
     field_speed,
     limit_wheels,
@@ -110,6 +111,19 @@ def test_field_hits_ahead_only_in_the_travel_direction():
     assert not p.any() and not w.any()  # standing: no travel field
     p, _, _ = field_hits(pts, np.zeros(4), hl, hw, np.zeros(4), np.zeros(4), 0.03, turn=np.array([0.2, 0, 0.25, 0]))
     assert p.tolist() == [True, False, True, False]  # the turning disc
+
+
+def test_field_hits_from_the_ranges_equal_those_from_the_points():
+    rng = np.random.default_rng(3)
+    scene = build_scene(_scenario())
+    s = Scanner(scene.model, scene.body, scene.geom_robot, ScannerSpec())
+    for _ in range(50):
+        r = np.where(rng.random((4, 120)) < 0.3, rng.uniform(0.0, 0.8, (4, 120)), np.inf)
+        d, turn = rng.choice([-1.0, 0.0, 1.0], 4), np.where(rng.random(4) < 0.3, rng.uniform(0.1, 0.4, 4), 0.0)
+        prot, warn = field_lengths(rng.uniform(0, 0.5, 4), SafetySpec(), 0.01)
+        p, w, _ = field_hits(s.points(r), d, 0.12, 0.10, prot, warn, 0.03, turn)
+        p2, w2 = field_hits_ranges(r, s.cos, s.sin, d, 0.12, 0.10, prot, warn, 0.03, turn)
+        assert np.array_equal(p, p2) and np.array_equal(w, w2)
 
 
 def test_drive_limit_ramps_at_the_deceleration():
@@ -284,6 +298,24 @@ def test_predict_pose_integrates_the_pending_commands():
     assert out[0, 0] == pytest.approx(3 * 0.004) and out[1, 0] == pytest.approx(0.004)
     assert out[:, 1:] == pytest.approx(0.0)
     assert math.isclose(predict_pose(pose, pending, np.array([0, 0]), 0.04, 0.16, 0.01)[0, 0], 0.0)
+
+
+def test_the_layer_prediction_is_predict_pose():
+    from tirl_phys.physics.executors import make_executor
+    from tirl_phys.physics.fleet import FleetSpec
+    from tirl_phys.physics.safety import attach
+
+    sc = _scenario()
+    fleet = FleetSpec.from_dict({"preset": "realistic", "latency": [0.02, 0.12]}).sample(3, 2)
+    layer = attach(make_executor("adg", sc, fleet=fleet), "on")
+    rng = np.random.default_rng(1)
+    layer.lag = np.array([0, 3, 7])
+    layer.reset()
+    for _ in range(5):
+        layer.pending[:] = rng.normal(0, 8, layer.pending.shape)
+        pose = rng.uniform(-3, 3, (3, 3))
+        want = predict_pose(pose, layer.pending, layer.lag, 0.04, 0.16, layer.dt)
+        assert np.array_equal(layer._predict(pose), want)
 
 
 def test_sector_scan_casts_only_the_beams_towards_the_field_and_equals_the_full_scan_there():

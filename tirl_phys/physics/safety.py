@@ -47,7 +47,7 @@ import mujoco
 import numpy as np
 
 from ..errors import InputError
-from .control import predict_pose, wrap_angle
+from .control import wrap_angle
 from .scanner import Scanner, ScannerSpec
 
 SAFETY_MODES = ("on", "off")
@@ -150,6 +150,22 @@ def field_hits(points: np.ndarray, direction: np.ndarray, half_length: float, ha
         in_prot = in_prot | ((tr > 0)[:, None] & (r <= tr[:, None]))
     nearest = np.where(in_warn, ahead, np.inf).min(axis=1)
     return in_prot.any(axis=1), in_warn.any(axis=1), nearest
+
+
+def field_hits_ranges(ranges: np.ndarray, cos: np.ndarray, sin: np.ndarray, direction: np.ndarray,
+                      half_length: float, half_width: float, prot: np.ndarray, warn: np.ndarray, side_margin: float,
+                      turn: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """:func:`field_hits` straight from the scan: ranges float[N, B] (inf: none) and the beams' cos / sin float[B]
+    (robot frame), without building the points.  Returns (protective bool[N], warning bool[N])."""
+    sign = np.where(direction == 0, 1.0, direction)[:, None]
+    ahead = ranges * cos * sign - half_length  # [N, B] beyond the leading edge along the travel direction (inf: none)
+    in_warn = np.abs(ranges * sin) <= half_width + side_margin
+    in_warn &= (ahead > -1e-9) & (ahead <= warn[:, None]) & (direction != 0)[:, None]
+    in_prot = in_warn & (ahead <= prot[:, None])
+    if turn is not None:
+        tr = np.nan_to_num(np.asarray(turn, dtype=np.float64), nan=0.0)
+        in_prot |= (tr > 0)[:, None] & (ranges <= tr[:, None])
+    return in_prot.any(axis=1), in_warn.any(axis=1)
 
 
 def ramp_limit(current: np.ndarray, target: np.ndarray, down: float, up: float, dt: float) -> np.ndarray:
@@ -408,6 +424,9 @@ class SafetyLayer:
         self.rate = np.ones(N)  # reference clock rate of each robot (0..1)
         self.limit = np.full(N, np.inf)  # the drive's rim-speed limit (m/s)
         self.pending = np.zeros((int(self.lag.max()) + 1, N, 2))  # last commands, oldest first
+        L = len(self.pending)
+        live = self.lag[None, :] > (L - 1 - np.arange(L))[:, None]  # [L, N] commands still in the delay line
+        self._live = live.astype(np.float64) if live.any() else None
         self.moving_since_code = np.zeros(N)
         self.protective = np.zeros(N, dtype=bool)  # the scanners' outputs of the last scan cycle
         self.warning = np.zeros(N, dtype=bool)
@@ -478,10 +497,11 @@ class SafetyLayer:
             hit_p, hit_w = np.zeros(N, dtype=bool), np.zeros(N, dtype=bool)
             a = np.flatnonzero(active)
             if len(a):
-                pts = self.scanner.points(ranges[a])  # [A, B, 2]
-                hit_p[a], hit_w[a], _ = field_hits(
-                    pts, direction[a], agv.half_length, agv.half_width, prot[a], warn[a], sp.side_margin, turn[a]
-                )
+                sc = self.scanner
+                hit_p[a], hit_w[a] = field_hits_ranges(
+                    ranges[a], sc.cos, sc.sin, direction[a], agv.half_length, agv.half_width, prot[a], warn[a],
+                    sp.side_margin, turn[a],
+                )  # fmt: skip
             self.protective, self.warning = hit_p, hit_w
             self.prot_len, self.warn_len, self.direction = prot, warn, direction
             self.seen = [""] * N
@@ -531,16 +551,20 @@ class SafetyLayer:
         return pose
 
     def _predict(self, sensed: np.ndarray) -> np.ndarray:
-        """The estimate predicted over each robot's nominal delay (``control.predict_pose``), computed only for the
-        robots with a motion command still in their delay line (the others' prediction is the estimate itself)."""
+        """The estimate predicted over each robot's nominal delay: ``control.predict_pose`` (the same arithmetic,
+        tested equal), with the delay line's live mask made once per run instead of every period."""
         out = np.array(sensed, dtype=np.float64)  # [N, 3]
-        out[:, 2] = wrap_angle(out[:, 2])
-        busy = np.flatnonzero((self.lag > 0) & np.any(self.pending != 0.0, axis=(0, 2)))
-        if len(busy):
-            agv = self.ex.agv
-            out[busy] = predict_pose(
-                sensed[busy], self.pending[:, busy], self.lag[busy], agv.wheel_radius, agv.track, self.dt
-            )
+        W = self._live  # [L, N] 1 where a pending command is still on its way
+        if W is None:
+            return out
+        agv, dt, p = self.ex.agv, self.dt, self.pending
+        v = 0.5 * agv.wheel_radius * (p[..., 0] + p[..., 1]) * W  # [L, N]
+        om = agv.wheel_radius * (p[..., 1] - p[..., 0]) / agv.track * W
+        turned = np.cumsum(om, axis=0) * dt  # [L, N] heading change after each pending command
+        mid = out[None, :, 2] + turned - 0.5 * om * dt
+        out[:, 0] += (v * np.cos(mid)).sum(axis=0) * dt
+        out[:, 1] += (v * np.sin(mid)).sum(axis=0) * dt
+        out[:, 2] = wrap_angle(out[:, 2] + turned[-1])
         return out
 
     def _what(self, i: int) -> str:
@@ -722,6 +746,7 @@ __all__ = [
     "nominal_lag",
     "Scanner",
     "field_hits",
+    "field_hits_ranges",
     "field_lengths",
     "field_speed",
     "ground_slip",
