@@ -7,7 +7,9 @@ Each row runs the greedy baseline policy closed-loop under the adg executor for 
 on a DHC 40x40 benchmark case (3 robots: the first three of a 4-robot case), once with ``--safety off`` and
 once with ``on`` (the realistic fleet: odometry, latency; the same fleet seed).  RTF = simulated seconds /
 CPU seconds of the run (one core; robust on a shared machine).  "cost" = 1 - RTF_on / RTF_off: the share of
-the real-time factor the safety layer takes (issue 21 target: <= 25% at 64 robots); "layer share" = the
+the real-time factor the safety layer takes (issue 21 target: <= 25% at 64 robots), from the best RTF of
+each mode over ``--repeats`` (off and on interleaved); "pair med" = the median over the repeats of each
+off/on pair's cost (robust to a load change between pairs); "layer share" = the
 layer's own wall time / the run's wall time (what the scanner and the safety functions themselves take).
 
 ``--drops N``: the unplanned-obstacle campaign instead (issue 21 target: an obstacle dropped in front of a
@@ -151,24 +153,26 @@ def main() -> None:
         return
     rows = []
     for n in args.robots:
-        best = {}
-        for mode in ("off", "on"):
-            runs = [measure(n, args.steps, mode) for _ in range(max(1, args.repeats))]
-            best[mode] = max(runs, key=lambda r: r["rtf"])
-        off, on = best["off"], best["on"]
+        runs = {"off": [], "on": []}
+        for _ in range(max(1, args.repeats)):  # off and on interleaved: a load change hits both
+            for mode in ("off", "on"):
+                runs[mode].append(measure(n, args.steps, mode))
+        off, on = (max(runs[m], key=lambda r: r["rtf"]) for m in ("off", "on"))
         cost = 1.0 - on["rtf"] / off["rtf"]
+        pair = sorted(1.0 - b["rtf"] / a["rtf"] for a, b in zip(runs["off"], runs["on"]))
         rows.append({"robots": n, "rtf_off": round(off["rtf"], 3), "rtf_on": round(on["rtf"], 3),
-                     "cost": round(cost, 4), "layer_share": on["layer_share"], "sim_s": on["sim_s"],
+                     "cost": round(cost, 4), "median_pair_cost": round(float(np.median(pair)), 4),
+                     "layer_share": on["layer_share"], "sim_s": on["sim_s"],
                      "target_cost": TARGET_COST if n >= 64 else None})  # fmt: skip
     if args.json:
         print(json.dumps({"rows": rows}, indent=2))
         return
-    print(f"{'robots':>6} {'RTF off':>8} {'RTF on':>8} {'cost':>7} {'layer share':>11} {'sim s':>7}")
+    print(f"{'robots':>6} {'RTF off':>8} {'RTF on':>8} {'cost':>7} {'pair med':>8} {'layer share':>11} {'sim s':>7}")
     for r in rows:
         tgt = f"  (target <= {TARGET_COST:.0%})" if r["target_cost"] else ""
         print(
-            f"{r['robots']:>6} {r['rtf_off']:>8.2f} {r['rtf_on']:>8.2f} {r['cost']:>7.1%} {r['layer_share']:>11.1%} "
-            f"{r['sim_s']:>7.1f}{tgt}"
+            f"{r['robots']:>6} {r['rtf_off']:>8.2f} {r['rtf_on']:>8.2f} {r['cost']:>7.1%} "
+            f"{r['median_pair_cost']:>8.1%} {r['layer_share']:>11.1%} {r['sim_s']:>7.1f}{tgt}"
         )
 
 
