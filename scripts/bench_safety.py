@@ -15,7 +15,8 @@ layer's own wall time / the run's wall time (what the scanner and the safety fun
 ``--drops N``: the unplanned-obstacle campaign instead (issue 21 target: an obstacle dropped in front of a
 robot moving at 0.5 m/s stops it with clearance > 0 in every run).  Run k (fleet seed k, the realistic fleet
 at full speed: ``limit_scale`` 1) drives one robot down a 12-cell lane; a run with ``--safety off`` gives its
-true position at a drop time drawn in its cruise (1.5-7.5 s, seeded by k), and a pallet is dropped into the
+true position at a drop time drawn in its cruise (1.5-7.5 s, seeded by k; drawn again while the robot is
+slower than 0.45 m/s there: a pause the fleet gave it), and a pallet is dropped into the
 cell two ahead of the robot's (the nearest a person could step in beyond its stopping distance).  The same
 run with the layer on must stop short (no contact, clearance > 0); with it off the robot hits the pallet.
 The robot reports itself stuck after ``stuck_time`` 5 s (the default 60 s only makes the run longer).
@@ -89,11 +90,14 @@ def drop_run(seed: int) -> dict:
         return ex.run(plan=plan)
 
     free = run("off")
-    t = float(np.random.default_rng([seed, 21]).uniform(1.5, 7.5))
-    k = int(np.searchsorted(free.time, t))
-    speed = float(
-        np.hypot(*(free.pose[k + 1, 0, :2] - free.pose[k - 1, 0, :2])) / (free.time[k + 1] - free.time[k - 1])
-    )
+    rng = np.random.default_rng([seed, 21])
+    for _ in range(100):  # a time at which the robot cruises (not in a pause the fleet gave it)
+        t = float(rng.uniform(1.5, 7.5))
+        k = int(np.searchsorted(free.time, t))
+        dx = free.pose[k + 1, 0, :2] - free.pose[k - 1, 0, :2]
+        speed = float(np.hypot(*dx) / (free.time[k + 1] - free.time[k - 1]))
+        if speed > 0.45:
+            break
     cell = int(free.pose[k, 0, 0] / sc.cell_size) + 2
     drops = ObstacleSpec(drops=({"kind": "pallet", "cell": [0, cell], "time": t},)).sample(sc, seed)
     on = run("on", drops)
