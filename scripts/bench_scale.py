@@ -49,7 +49,7 @@ def side_for(robots: int) -> int:
 
 
 def row(robots: int, size: int, steps: int, seed: int, time_limit: float, sleep: bool = False,
-        planner: str = "lacam") -> dict:  # fmt: skip
+        planner: str = "lacam", sim_dt: float = 0.005) -> dict:  # fmt: skip
     """One measured row, in this process (the parent runs each row in a child process)."""
     import numpy as np
 
@@ -71,7 +71,8 @@ def row(robots: int, size: int, steps: int, seed: int, time_limit: float, sleep:
     driven = Plan(np.asarray(full.positions)[: steps + 1], solver=full.solver)
     fleet = preset("realistic").sample(robots, seed)
     c0, t0 = time.process_time(), time.perf_counter()
-    ex = make_executor("adg", sc, config=ExecutorConfig(sleep=sleep), fleet=fleet)
+    config = ExecutorConfig(sleep=sleep, sim_dt=sim_dt, control_dt=max(sim_dt, ExecutorConfig().control_dt))
+    ex = make_executor("adg", sc, config=config, fleet=fleet)
     build_cpu, build_wall = time.process_time() - c0, time.perf_counter() - t0
     c0, t0 = time.process_time(), time.perf_counter()
     trace = ex.run_plan(driven)
@@ -97,18 +98,22 @@ def row(robots: int, size: int, steps: int, seed: int, time_limit: float, sleep:
         "peak_mb": peak_mb,
         "contacts": rep["contacts"]["robot_robot"] + rep["contacts"]["robot_obstacle"],
         "min_clearance_m": rep["clearance"]["min"],
+        "max_track_error_m": rep["tracking"]["max_overall"],
         "audit": result.grade,
         "target_rtf": TARGETS.get(robots),
         "sleep": sleep,
         "planner": planner,
+        "sim_dt": sim_dt,
+        "control_dt": config.control_dt,
     }
 
 
 def run_row(robots: int, size: int, steps: int, seed: int, time_limit: float, sleep: bool = False,
-            planner: str = "lacam") -> dict:  # fmt: skip
+            planner: str = "lacam", sim_dt: float = 0.005) -> dict:  # fmt: skip
     """``row`` in a fresh Python process: its peak memory is that row's alone."""
     cmd = [sys.executable, __file__, "--row", str(robots), "--size", str(size), "--steps", str(steps),
-           "--seed", str(seed), "--time-limit", str(time_limit), "--planner", planner]  # fmt: skip
+           "--seed", str(seed), "--time-limit", str(time_limit), "--planner", planner,
+           "--sim-dt", str(sim_dt)]  # fmt: skip
     cmd += ["--sleep"] if sleep else []
     out = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
     if out.returncode != 0:
@@ -176,6 +181,8 @@ def main() -> int:
     ap.add_argument("--time-limit", type=float, default=300.0, help="LaCAM's CPU-time limit per row (s)")
     ap.add_argument("--planner", default="lacam", help="planner of the driven plan (default lacam; e.g. pibt)")
     ap.add_argument("--sleep", action="store_true", help="robots standing still sleep in MuJoCo (ExecutorConfig.sleep)")
+    ap.add_argument("--sim-dt", type=float, default=0.005,
+                    help="physics step (s; default 0.005); the control period is max(sim_dt, 0.01)")  # fmt: skip
     ap.add_argument("--baseline", default=None, metavar="GIT_REF", help="also compare bench_physics/bench_grid")
     ap.add_argument("--physics-args", default="", help="arguments for bench_physics under --baseline")
     ap.add_argument("--grid-args", default="", help="arguments for bench_grid under --baseline")
@@ -183,10 +190,13 @@ def main() -> int:
     args = ap.parse_args()
     if args.row is not None:
         size = args.size or side_for(args.row)
-        print(json.dumps(row(args.row, size, args.steps, args.seed, args.time_limit, args.sleep, args.planner)))
+        print(json.dumps(row(args.row, size, args.steps, args.seed, args.time_limit, args.sleep, args.planner,
+                             args.sim_dt)))  # fmt: skip
         return 0
     rows = [
-        run_row(n, args.size or side_for(n), args.steps, args.seed, args.time_limit, args.sleep, args.planner)
+        run_row(
+            n, args.size or side_for(n), args.steps, args.seed, args.time_limit, args.sleep, args.planner, args.sim_dt
+        )
         for n in args.robots
     ]
     res: dict = {
@@ -198,11 +208,11 @@ def main() -> int:
     if args.json:
         print(json.dumps(res, indent=1))
         return 0
-    asleep = ", robots at rest asleep" if args.sleep else ""
+    asleep = (", robots at rest asleep" if args.sleep else "") + f", sim_dt {args.sim_dt * 1000:g} ms"
     print(f"# {res['machine']}; {args.planner} plan, adg executor, realistic fleet{asleep}, per-step monitor, audit; "
           "CPU time")  # fmt: skip
     print(f"{'robots':>6} {'map':>8} {'steps':>5} {'sim s':>7} {'build s':>7} {'cpu s':>7} {'RTF':>7} {'target':>6} "
-          f"{'peak MB':>8} {'plan s':>7} {'contacts':>8} {'audit':>9}")  # fmt: skip
+          f"{'peak MB':>8} {'plan s':>7} {'mj_step':>7} {'track mm':>8} {'contacts':>8} {'audit':>9}")  # fmt: skip
     for r in rows:
         if "error" in r:
             print(f"{r['robots']:>6} error: {r['error']}")
@@ -210,7 +220,8 @@ def main() -> int:
         target = f"{r['target_rtf']:g}x" if r["target_rtf"] else "-"
         print(f"{r['robots']:>6} {r['map']:>8} {r['steps']:>5} {r['sim_s']:>7.1f} {r['build_s']:>7.2f} "
               f"{r['cpu_s']:>7.1f} {r['rtf']:>6.2f}x {target:>6} {r['peak_mb']:>8.0f} {r['plan_cpu_s']:>7.1f} "
-              f"{r['contacts']:>8} {r['audit']:>9}")  # fmt: skip
+              f"{r['physics_share']:>6.0%} {r['max_track_error_m'] * 1000:>8.2f} {r['contacts']:>8} "
+              f"{r['audit']:>9}")  # fmt: skip
     if "baseline" in res:
         b = res["baseline"]
         print(f"\n# this checkout / {b['ref']} ({b['commit'][:10]}), measured in this run (> 1: faster)")
