@@ -525,7 +525,8 @@ class SafetyLayer:
         # the drive's limit ramps down at the braking deceleration and up at the restart acceleration (nothing to
         # ramp while no robot is limited: every limit and target inf, every clock at rate 1)
         if np.isfinite(target).any() or np.isfinite(self.limit).any():
-            self.limit = ramp_limit(self.limit, target, sp.decel, sp.restart_accel, self.dt)
+            if not np.array_equal(self.limit, target):  # (at its target the ramp leaves a limit as it is)
+                self.limit = ramp_limit(self.limit, target, sp.decel, sp.restart_accel, self.dt)
             limited = np.isfinite(self.limit)
             self.limited_periods += limited
             rim_ref = np.abs(v_ref) + np.abs(w_ref) * agv.track / 2

@@ -215,15 +215,17 @@ class Scanner:
             z = data.geom_xpos[G0, 2]
             keep = (self._owner < 0) | (np.abs(z - h) <= self._rbound + 0.02)
             self._live = np.flatnonzero(keep)  # indices into self._geoms
-            G = G0[self._live]
+            live = self._live
+            G = G0[live]
+            mv = np.flatnonzero(self._moving[live])
             self._pose_cache = (data.geom_xpos[G].copy(), data.geom_xmat[G].reshape(-1, 3, 3).copy())
-        live = self._live
-        G = self._geoms[live]
+            # what does not change during a run, gathered once
+            self._live_static = (G, mv, G[mv], self._rbound[live], self._size[live], self._owner[live],
+                                 self._type[live])  # fmt: skip
+        G, mv, G_mv, rbound, size, owner, typ = self._live_static
         gpos, gmat = self._pose_cache  # [G, 3], [G, 3, 3] (columns: the geom's axes in the world)
-        mv = self._moving[live]
-        gpos[mv] = data.geom_xpos[G[mv]]
-        gmat[mv] = data.geom_xmat[G[mv]].reshape(-1, 3, 3)
-        rbound, size, owner, typ = self._rbound[live], self._size[live], self._owner[live], self._type[live]
+        gpos[mv] = data.geom_xpos[G_mv]
+        gmat[mv] = data.geom_xmat[G_mv].reshape(-1, 3, 3)
         # geoms that cross the scan plane (bounding sphere) and lie within reach of the robot, not its own
         near_plane = np.abs(gpos[:, 2] - h) <= rbound
         self.ranges[:] = np.inf
