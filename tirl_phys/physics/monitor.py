@@ -110,6 +110,7 @@ class Monitor:
 
     def reset(self) -> None:
         self._int = self._fresh()
+        self._periods: list[tuple] = []  # control periods' inputs not yet in the tilt / slip maxima
         self._skip_pairs = 0  # physics steps during which no robot pair can come within EXACT_BELOW
         self._skip_obstacles = 0
 
@@ -282,21 +283,35 @@ class Monitor:
                      yaw: np.ndarray | None = None, cos_sin: tuple | None = None) -> tuple:  # fmt: skip
         """qpos_base float[N, 7] and qvel_base float[N, 6] of the free joints, wheel_vel float[N, 2] (rad/s);
         ``yaw`` float[N] (the heading of those quaternions) and ``cos_sin`` (its cosine and sine) when the caller
-        has them.  Returns (cos, sin) of the yaw, for the caller's controller."""
+        has them.  Returns (cos, sin) of the yaw, for the caller's controller.
+
+        Tilt and slip are maxima over the interval, so the periods' inputs are kept (the arrays are the caller's
+        fresh gathers, not copied) and evaluated together when the interval is taken: the same numbers, in one
+        pass of numpy calls per sample instead of one per control period."""
+        if yaw is None:
+            q = qpos_base[:, 3:7]
+            w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+            yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        c, sn = cos_sin if cos_sin is not None else (np.cos(yaw), np.sin(yaw))
+        self._periods.append((qpos_base, qvel_base, wheel_vel, c, sn))
+        return c, sn
+
+    def _flush_periods(self) -> None:
+        """Tilt (rad) and wheel slip (m/s) of the control periods since the last flush, into the interval."""
+        if not self._periods:
+            return
+        qpos, qvel, wheel, c, sn = (np.concatenate(a) for a in zip(*self._periods))  # [P * N, ...]
+        self._periods = []
         s = self._int
-        q = qpos_base[:, 3:7]
+        q = qpos[:, 3:7]
         # tilt: angle between the body's z axis and the world's (1 - 2 (qx^2 + qy^2) is z_body . z_world)
         cz = np.minimum(np.maximum(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0), 1.0)
         tilt = float(np.arccos(cz).max())
         # slip: wheel rim speed against the ground speed of the wheel's contact point (planar)
-        if yaw is None:
-            w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-            yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        c, sn = cos_sin if cos_sin is not None else (np.cos(yaw), np.sin(yaw))
-        v = qvel_base[:, 0] * c + qvel_base[:, 1] * sn  # forward speed (world linear vel)
+        v = qvel[:, 0] * c + qvel[:, 1] * sn  # forward speed (world linear vel)
         # free joint angular velocity is in the body frame: z is the yaw rate when flat
-        half = qvel_base[:, 5] * self._track / 2
-        rim = wheel_vel * self._r  # [N, 2] minus the ground speeds (v -/+ omega track / 2)
+        half = qvel[:, 5] * self._track / 2
+        rim = wheel * self._r  # [P * N, 2] minus the ground speeds (v -/+ omega track / 2)
         rim[:, 0] -= v - half
         rim[:, 1] -= v + half
         slip = float(np.abs(rim).max())
@@ -304,10 +319,10 @@ class Monitor:
             s["tilt"] = tilt
         if slip > s["slip"]:
             s["slip"] = slip
-        return c, sn
 
     # ------------------------------------------------------------------ record
     def take(self) -> dict:
         """The current interval's extremes; starts a new interval."""
+        self._flush_periods()
         out, self._int = self._int, self._fresh()
         return out
