@@ -22,7 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..errors import InputError
-from ..observation import RADIUS, BatchObserver, heuristic_bits
+from ..observation import BatchObserver
 from ..rules import STAY, step_batch
 from .tasks import DelayConfig, Dispatcher, LifelongProblem, Task
 
@@ -65,15 +65,12 @@ class DelayClock:
 
 
 class LifelongObserver(BatchObserver):
-    """The policy's observations with goals that change: :meth:`retarget` rewrites only the robots whose goal moved."""
+    """The policy's observations with goals that change.
 
-    def retarget(self, obstacles: np.ndarray, b: int, robots: np.ndarray, goals: np.ndarray) -> None:
-        """obstacles bool[H, W] of scenario b; robots int[k]; goals int[k, 2]."""
-        if len(robots) == 0:
-            return
-        hb = heuristic_bits(obstacles, goals)  # uint8[k, H, W]
-        for d in range(4):
-            self._static[b, robots, RADIUS:-RADIUS, RADIUS:-RADIUS, 1 + d] = (hb >> d) & 1
+    :meth:`BatchObserver.retarget` rewrites only the robots whose goal moved, and also refreshes the goals the
+    cost-to-go channels of ``tirl_m`` read (an override here once wrote the heuristic bits only, so those
+    channels kept the old goal's distances).
+    """
 
 
 class BatchLifelongEnv:
