@@ -224,7 +224,7 @@ class Executor:
         self._physics_wall = 0.0  # s spent inside mj_step (the rest is control, sensing, logging)
         self._wall0 = time.perf_counter()
         self._next_record = 0.0
-        keys = ("time", "step", "robot_step", "pose", "est_pose", "ref_pose", "qpos", "track_error", *MONITOR_ARRAYS)
+        keys = ("time", "step", "robot_step", "pose", "est_pose", "ref_pose", "qpos", *MONITOR_ARRAYS)
         self._rec = {k: [] for k in keys}
         self._step_start: list[float] = []
         self._settle: list[float] = []
@@ -407,7 +407,6 @@ class Executor:
         r["pose"].append(pose)
         r["ref_pose"].append(self._ref_now.copy())
         r["qpos"].append(d.qpos.copy())
-        r["track_error"].append(np.linalg.norm(pose[:, :2] - self._ref_now[:, :2], axis=1))
         r["robot_step"].append(self._robot_steps())
         r["est_pose"].append(np.array(self._sensed(), copy=True))
         self.monitor.physics_step(pose, exact=True)
@@ -520,6 +519,7 @@ class Executor:
         if self.safety is not None:
             info["safety"] = self.safety.report(float(self.data.time))
         success = not self._failure and bool(np.all(plan.positions[-1] == sc.goals))
+        pose, ref_pose = np.array(r["pose"]).reshape(-1, N, 3), np.array(r["ref_pose"]).reshape(-1, N, 3)
         return PhysicsTrace(
             scenario=sc,
             robot_names=self.scene.robot_names,
@@ -528,8 +528,8 @@ class Executor:
             record_dt=self.config.record_dt,
             time=np.array(r["time"]),
             step=np.array(r["step"], dtype=np.int64),
-            pose=np.array(r["pose"]).reshape(-1, N, 3),
-            ref_pose=np.array(r["ref_pose"]).reshape(-1, N, 3),
+            pose=pose,
+            ref_pose=ref_pose,
             qpos=np.array(r["qpos"]).reshape(-1, self.model.nq),
             clearance=np.array(r["clearance"]),
             clearance_pair=np.array(r["clearance_pair"], dtype=np.int64).reshape(-1, 2),
@@ -537,7 +537,8 @@ class Executor:
             obstacle_robot=np.array(r["obstacle_robot"], dtype=np.int64),
             tilt=np.array(r["tilt"]),
             slip=np.array(r["slip"]),
-            track_error=np.array(r["track_error"]).reshape(-1, N),
+            # distance to the reference at each sample, for all samples at once (the same numbers as per sample)
+            track_error=np.linalg.norm(pose[..., :2] - ref_pose[..., :2], axis=-1).reshape(-1, N),
             robot_step=np.array(r["robot_step"], dtype=np.int64).reshape(-1, N),
             est_pose=np.array(r["est_pose"]).reshape(-1, N, 3),
             contacts=tuple(sorted(self._events, key=lambda e: (e.time, e.body_a, e.body_b))),
