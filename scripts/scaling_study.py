@@ -236,7 +236,9 @@ def write_card(dest: Path, snapshot: Path, result: dict) -> None:
     update = int(snapshot.stem.split("_u")[1])
     rows = [json.loads(ln) for ln in (run / "metrics.jsonl").read_text().splitlines() if ln.strip()]
     at = next((r for r in rows if r.get("update") == update and "samples_seen" in r), {})
+    # the curve of this snapshot, else the curve of another snapshot of the same run (a snapshot between milestones)
     mine = [p for p in result["points"] if Path(p["snapshot"]) == snapshot]
+    mine = mine or [p for p in result["points"] if Path(p["snapshot"]).parent == snapshot.parent]
     curve = mine[0]["curve"] if mine else None
     snap_card = snapshot.with_suffix(".json")
     name = json.loads(snap_card.read_text()).get("training", {}).get("config_name") if snap_card.exists() else None
