@@ -189,8 +189,8 @@ def ground_slip(yaw: np.ndarray, qvel_base: np.ndarray, wheel_vel: np.ndarray, w
     """Per robot float[N]: largest |wheel rim speed - ground speed at the wheel| (m/s)."""
     v = qvel_base[:, 0] * np.cos(yaw) + qvel_base[:, 1] * np.sin(yaw)
     w = qvel_base[:, 5]
-    ground = np.stack([v - w * track / 2, v + w * track / 2], axis=-1)
-    return np.abs(wheel_vel * wheel_radius - ground).max(axis=1)
+    rim = wheel_vel * wheel_radius  # [N, 2]
+    return np.maximum(np.abs(rim[:, 0] - (v - w * track / 2)), np.abs(rim[:, 1] - (v + w * track / 2)))
 
 
 # ---------------------------------------------------------------------------------------------- the state machine
