@@ -82,6 +82,7 @@ def plot(result: dict, out: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
 
     from tirl_phys.atomic import atomic_path
 
@@ -106,6 +107,7 @@ def plot(result: dict, out: Path) -> None:
         axes[1, j].set_ylabel("average steps (successes)")
         for i in (0, 1):
             axes[i, j].set_xscale("log")
+            axes[i, j].xaxis.set_minor_formatter(NullFormatter())  # decades only: minor labels overlap
             axes[i, j].set_xlabel("expert samples seen")
             axes[i, j].grid(alpha=0.3, which="both")
     axes[0, 0].legend(fontsize=7)
