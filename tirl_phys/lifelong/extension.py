@@ -124,6 +124,7 @@ class ExtendingGraphRun(GraphRun):
         before = self.graph.num_moves
         self.graph = append_moves(self.graph, np.stack(self.positions), s0, t_old)
         self.moves = self.graph.moves
+        self._reindex()
         for i in range(self.N):
             add = len(self.moves[i]) - len(self.reached[i])
             self.reached[i].extend([None] * add)
@@ -134,6 +135,21 @@ class ExtendingGraphRun(GraphRun):
             self.ex._bar.total += self.graph.num_moves - before
             self.ex._bar.refresh()
         self.extensions.append((float(self.ex.data.time), s0, self.length))
+
+    def _reindex(self) -> None:
+        """The GraphRun's per-move tables, rebuilt for the grown graph as GraphRun.__init__ builds them (the plan
+        step of each move with a sentinel column, move counts, one past each robot's last step)."""
+        moves = self.moves
+        if hasattr(self, "step_of"):
+            width = max((len(m) for m in moves), default=0) + 1
+            step_of = np.full((self.N, width), 1 << 30, dtype=np.int64)
+            for i, ms in enumerate(moves):
+                step_of[i, : len(ms)] = [mv.step for mv in ms]
+            self.step_of = step_of
+        if hasattr(self, "n_moves"):
+            self.n_moves = np.array([len(m) for m in moves], dtype=np.int64)
+        if hasattr(self, "after_last"):
+            self.after_last = np.array([m[-1].step + 1 if m else 0 for m in moves], dtype=np.int64)
 
 
 class ExtendingAdgExecutor(AdgExecutor):
