@@ -32,10 +32,9 @@ from ..physics.executors.adg import (
     AdgExecutor,
     GraphRun,
     Move,
-    _on_plan_axis,
+    executed_plan,
 )
 from ..plan import Plan
-from ..rules import action_between
 
 PHASES = {IDLE: "idle", DELAY: "delay", TURN: "turn", GATE: "gate", MOVE: "move", SETTLE: "settle", DONE: "starved"}
 
@@ -176,15 +175,8 @@ class ExtendingAdgExecutor(AdgExecutor):
         self.scenario = dataclasses.replace(self.scenario, goals=full.positions[-1].copy())
         self._check_plan(full)  # every appended step, judged as a whole plan before the trace is written
         graph = run.graph
-        N, T = self._N, full.horizon
-        positions_true = _on_plan_axis(full, graph, run.reached_true)
-        believed = _on_plan_axis(full, graph, run.reached)
-        acts = (
-            full.actions
-            if np.array_equal(positions_true, full.positions)
-            else np.maximum(action_between(positions_true[:-1], positions_true[1:]), 0)
-        )
-        executed = Plan(positions_true, np.asarray(acts, dtype=np.int64).reshape(T, N), full.solver, full.info)
+        T = full.horizon
+        executed, believed = executed_plan(full, graph, run)
         info = {
             "solver": full.solver,
             "horizon": T,

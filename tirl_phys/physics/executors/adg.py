@@ -180,15 +180,7 @@ class AdgExecutor(GridExecutor):
         self._merge_saved = 0.0
         self._merged = 0
         run = self._run_graph(graph, plan.positions[0], self.settings.merge, plan_mode=True)
-        N, T = self._N, plan.horizon
-        positions = _on_plan_axis(plan, graph, run.reached_true)  # what the robots truly did: the verdict's
-        believed = _on_plan_axis(plan, graph, run.reached)  # what their localisation said (the gates' view)
-        acts = (
-            plan.actions
-            if np.array_equal(positions, plan.positions)
-            else np.maximum(action_between(positions[:-1], positions[1:]), 0)
-        )
-        executed = Plan(positions, np.asarray(acts, dtype=np.int64).reshape(T, N), plan.solver, plan.info)
+        executed, believed = executed_plan(plan, graph, run)
         info = {
             "solver": plan.solver,
             "horizon": plan.horizon,
@@ -199,7 +191,7 @@ class AdgExecutor(GridExecutor):
                 "merged_moves": self._merged,
                 "merge_time_saved_s": round(self._merge_saved, 4),
                 "sequences_equal": [
-                    [list(c) for c in s] == [list(map(int, c)) for c in _dedup(positions[:, i])]
+                    [list(c) for c in s] == [list(map(int, c)) for c in _dedup(executed.positions[:, i])]
                     for i, s in enumerate(graph.sequences())
                 ],
             },
@@ -668,6 +660,22 @@ class GraphRun:
 
     def _on_done(self, i: int, now: float, est: np.ndarray) -> tuple[bool, bool]:
         return False, False
+
+
+def executed_plan(plan: Plan, graph: ActionDependencyGraph, run) -> tuple[Plan, np.ndarray]:
+    """(the plan the robots truly drove, the cells int[T+1, N, 2] their localisation believed) of a graph run.
+
+    The true cells give the verdict; the believed ones are what the dependency gates saw.
+    """
+    T, N = plan.horizon, plan.num_agents
+    positions = _on_plan_axis(plan, graph, run.reached_true)
+    believed = _on_plan_axis(plan, graph, run.reached)
+    acts = (
+        plan.actions
+        if np.array_equal(positions, plan.positions)
+        else np.maximum(action_between(positions[:-1], positions[1:]), 0)
+    )
+    return Plan(positions, np.asarray(acts, dtype=np.int64).reshape(T, N), plan.solver, plan.info), believed
 
 
 def _on_plan_axis(plan: Plan, graph: ActionDependencyGraph, reached: list[list]) -> np.ndarray:
