@@ -4,7 +4,8 @@
     policy = load("policies/tirl.pt", selection=ActionSelection("softmax", temperature=1.0))
     actions = policy.act(obs.flat(), rng)          # int[B], the rules' numbering
 
-Modules: :mod:`.networks` (registry: "tirl", "tirl_pe", "res2", "dhc_cnn"),
+Modules: :mod:`.networks` (registry ``NETWORKS``: "tirl", "tirl_p", "tirl_m", "tirl_wide", "tirl_deep",
+"tirl_pe", "res2", "dhc_cnn"), :mod:`.memory_rule` (the own-memory decoding rule),
 :mod:`.losses` (Double DQN + supervised contrastive imitation), :mod:`.policy_file`
 (self-describing files + model cards), :mod:`.action_selection` (greedy / softmax),
 :mod:`.inference` (:class:`Policy`, :func:`load`), :mod:`.onnx_export` (export + :class:`OnnxPolicy`),
@@ -25,6 +26,8 @@ _LAZY = {
     "select_actions": ".action_selection",
     "NETWORKS": ".networks",
     "TirlConfig": ".networks",
+    "TirlWideConfig": ".networks",
+    "TirlDeepConfig": ".networks",
     "Res2Config": ".networks",
     "DhcCnnConfig": ".networks",
     "QNetwork": ".networks",
