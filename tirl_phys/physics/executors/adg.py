@@ -444,8 +444,17 @@ class GraphRun:
 
     def _refs_ahead(self, ahead: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
         """The references now and ``ahead[i]`` physics steps later, in one pass over the robots."""
-        ref_now, vel_now = self._refs(0)
-        return ref_now, vel_now, self._refs(0, ahead)
+        ref_now, vel_now = self.hold.copy(), self.zero.copy()
+        ref_ahead, vel_ahead = self.hold.copy(), self.zero.copy()
+        on = np.flatnonzero(self.p_on)
+        if len(on):
+            j = (self.clock[on] - self.p_t0[on] + 1e-9).astype(np.int64)  # int(): truncation, as in _refs
+            off, last = self.p_off[on], self.p_last[on]
+            rows = off + np.minimum(j, last)
+            ref_now[on], vel_now[on] = self.bank_ref[rows], self.bank_vel[rows]
+            rows = off + np.minimum(j + ahead[on].astype(np.int64), last)
+            ref_ahead[on], vel_ahead[on] = self.bank_ref[rows], self.bank_vel[rows]
+        return ref_now, vel_now, (ref_ahead, vel_ahead)
 
     def _plan_step(self) -> None:
         """Plan mode: the trace's step is the lowest plan step any robot has still to start."""
