@@ -29,6 +29,7 @@ from .distance import distance_tables
 from .errors import InputError
 from .observation import FOV, Observation
 from .policy.action_selection import select_actions
+from .policy.base import JointStateWrapper
 from .rules import NUM_ACTIONS
 
 SHIELDS = ("pibt",)
@@ -94,44 +95,26 @@ class ShieldState:
     tie: np.ndarray
 
 
-class PibtShield:
+class PibtShield(JointStateWrapper):
     """A PolicyLike wrapper: the base policy's preferences, made conflict-free by one PIBT step per decision.
 
     ``act`` alone cannot shield (it sees only local observations); callers that know the joint state use
-    :meth:`decide`.  ``needs_state`` tells them so.
+    :meth:`decide`.  ``needs_state`` tells them so.  The priorities are state beyond positions and previous
+    actions, so a repeated joint state is no cycle.
     """
 
-    needs_state = True
     shield = "pibt"
+    suffix = "+pibt"
+    act_refusal = "a shielded policy decides from the joint state: call decide(...), not act(...)"
 
     def __init__(self, policy, order: str = "policy") -> None:
-        if not hasattr(policy, "q_values") or not hasattr(policy, "selection"):
-            raise InputError("--shield pibt needs a learned policy (Q-values and an action selection)")
+        super().__init__(policy, "--shield pibt")
         if order not in ORDERS:
             raise InputError(f"unknown shield preference order {order!r} (known: {', '.join(ORDERS)})")
-        self.policy = policy
-        self.selection = policy.selection
         self.order = order
-
-    @property
-    def border(self) -> str:
-        return self.policy.border
-
-    @property
-    def deterministic(self) -> bool:
-        # the priorities are state beyond positions and previous actions: a repeated joint state is no cycle,
-        # so evaluators must not stop such episodes early
-        return False
-
-    @property
-    def name(self) -> str:
-        return f"{getattr(self.policy, 'name', type(self.policy).__name__)}+pibt"
 
     def new_state(self, batch: int, agents: int) -> ShieldState:
         return ShieldState(np.zeros((batch, agents)), np.full((batch, agents), np.nan))
-
-    def act(self, obs: Observation, rng: np.random.Generator | None = None) -> np.ndarray:
-        raise TypeError("a shielded policy decides from the joint state: call decide(...), not act(...)")
 
     def decide(
         self,

@@ -180,13 +180,7 @@ class ExtendingAdgExecutor(AdgExecutor):
         info = {
             "solver": full.solver,
             "horizon": T,
-            "adg": {
-                "moves": graph.num_moves,
-                "edges": graph.num_edges,
-                "rotation_groups": len(graph.groups),
-                "merged_moves": self._merged,
-                "merge_time_saved_s": round(self._merge_saved, 4),
-            },
+            "adg": self._graph_info(graph),
             "extension": {
                 "commit_horizon": int(commit),
                 "extend_steps": int(extend),

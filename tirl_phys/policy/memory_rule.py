@@ -22,6 +22,7 @@ from ..errors import InputError
 from ..observation import RADIUS, Observation
 from ..rules import MOVES, NUM_ACTIONS
 from .action_selection import select_actions
+from .base import JointStateWrapper
 
 
 @dataclass
@@ -57,37 +58,20 @@ def ruled_out(
     return out
 
 
-class OwnMemoryRule:
+class OwnMemoryRule(JointStateWrapper):
     """A PolicyLike wrapper: the base policy's selection, minus moves back into the robot's last ``k`` cells."""
 
-    needs_state = True
+    act_refusal = "the own-memory rule keeps each robot's cells between steps: call decide(...), not act(...)"
 
     def __init__(self, policy, k: int) -> None:
-        if not hasattr(policy, "q_values") or not hasattr(policy, "selection"):
-            raise InputError("the own-memory rule needs a learned policy (Q-values and an action selection)")
+        super().__init__(policy, "the own-memory rule")
         if isinstance(k, bool) or not isinstance(k, int) or k < 1:
             raise InputError(f"the own-memory rule needs K >= 1 steps, got {k!r}")
-        self.policy = policy
-        self.selection = policy.selection
         self.k = k
-
-    @property
-    def border(self) -> str:
-        return self.policy.border
-
-    @property
-    def deterministic(self) -> bool:
-        return False  # the memory is state beyond the joint state: a repeated joint state is no cycle
-
-    @property
-    def name(self) -> str:
-        return f"{getattr(self.policy, 'name', type(self.policy).__name__)}+memory{self.k}"
+        self.suffix = f"+memory{k}"
 
     def new_state(self, batch: int, agents: int) -> MemoryState:
         return MemoryState(np.full((batch, agents, self.k, 2), -1, dtype=np.int64))
-
-    def act(self, obs: Observation, rng: np.random.Generator | None = None) -> np.ndarray:
-        raise TypeError("the own-memory rule keeps each robot's cells between steps: call decide(...), not act(...)")
 
     def decide(
         self,

@@ -185,11 +185,7 @@ class AdgExecutor(GridExecutor):
             "solver": plan.solver,
             "horizon": plan.horizon,
             "adg": {
-                "moves": graph.num_moves,
-                "edges": graph.num_edges,
-                "rotation_groups": len(graph.groups),
-                "merged_moves": self._merged,
-                "merge_time_saved_s": round(self._merge_saved, 4),
+                **self._graph_info(graph),
                 "sequences_equal": [
                     [list(c) for c in s] == [list(map(int, c)) for c in _dedup(executed.positions[:, i])]
                     for i, s in enumerate(graph.sequences())
@@ -197,6 +193,16 @@ class AdgExecutor(GridExecutor):
             },
         }
         return self._finish(executed, "plan", info, believed)
+
+    def _graph_info(self, graph: ActionDependencyGraph) -> dict:
+        """The graph's size and what merging straight runs saved: the ``adg`` block of a plan run's info."""
+        return {
+            "moves": graph.num_moves,
+            "edges": graph.num_edges,
+            "rotation_groups": len(graph.groups),
+            "merged_moves": self._merged,
+            "merge_time_saved_s": round(self._merge_saved, 4),
+        }
 
     # ------------------------------------------------------------------ policy mode: one gated step
     def _execute_step(self, cells: np.ndarray, target: np.ndarray) -> None:
