@@ -38,50 +38,52 @@ def yaw_from_quat(q: np.ndarray) -> np.ndarray:
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-def tracking_errors(pose: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """pose, ref float[N, 3] (x, y, yaw) -> (along, cross, heading) errors float[N] each, in the robot frame."""
+def tracking_errors(pose: np.ndarray, ref: np.ndarray, cos_sin: tuple | None = None) -> tuple[np.ndarray, ...]:
+    """pose, ref float[N, 3] (x, y, yaw) -> (along, cross, heading) errors float[N] each, in the robot frame.
+
+    ``cos_sin``: cos and sin of ``pose``'s yaw when the caller has them (the monitor computed them)."""
     dx = ref[:, 0] - pose[:, 0]  # [N]
     dy = ref[:, 1] - pose[:, 1]
-    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    c, s = cos_sin if cos_sin is not None else (np.cos(pose[:, 2]), np.sin(pose[:, 2]))
     ex = c * dx + s * dy
     ey = -s * dx + c * dy
     eth = wrap_angle(ref[:, 2] - pose[:, 2])
     return ex, ey, eth
 
 
-def body_command(pose: np.ndarray, ref: np.ndarray, ref_vel: np.ndarray, gains: Gains) -> np.ndarray:
-    """Body velocity commands float[N, 2] (v m/s, omega rad/s) from pose/ref float[N, 3] and ref_vel float[N, 2]."""
-    ex, ey, eth = tracking_errors(pose, ref)
+def _tracking_law(pose: np.ndarray, ref: np.ndarray, ref_vel: np.ndarray, gains: Gains,
+                  cos_sin: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """(v, omega) float[N] each: the tracking law of :func:`body_command`."""
+    ex, ey, eth = tracking_errors(pose, ref, cos_sin)
     v_r, w_r = ref_vel[:, 0], ref_vel[:, 1]
     v = v_r * np.cos(eth) + gains.k_along * ex
     w = w_r + gains.k_cross * v_r * ey + gains.k_heading * np.sin(eth)
-    return np.stack([v, w], axis=-1)
+    return v, w
 
 
-def wheel_command(pose: np.ndarray, ref: np.ndarray, ref_vel: np.ndarray, gains: Gains, wheel_radius: float,
-                  track: float, max_speed: float, cos_sin: tuple | None = None) -> np.ndarray:  # fmt: skip
-    """``wheel_speeds(body_command(pose, ref, ref_vel, gains), ...)`` in one pass, value for value (the same
-    operations in the same order), with fewer numpy calls: the executor's per-control-period hot path.
-    ``cos_sin``: cos and sin of ``pose``'s yaw when the caller has them (the monitor computed them)."""
-    yaw = pose[:, 2]
-    c, s = cos_sin if cos_sin is not None else (np.cos(yaw), np.sin(yaw))
-    dx = ref[:, 0] - pose[:, 0]  # [N]
-    dy = ref[:, 1] - pose[:, 1]
-    ex = c * dx + s * dy
-    ey = -s * dx + c * dy
-    eth = (ref[:, 2] - yaw + np.pi) % (2 * np.pi) - np.pi  # wrap_angle
-    v_r, w_r = ref_vel[:, 0], ref_vel[:, 1]
-    v = v_r * np.cos(eth) + gains.k_along * ex
-    w = w_r + gains.k_cross * v_r * ey + gains.k_heading * np.sin(eth)
+def _wheels(v: np.ndarray, w: np.ndarray, wheel_radius: float, track: float, max_speed: float) -> np.ndarray:
+    """Wheel angular speeds float[N, 2] (left, right) of body speeds v, omega float[N]; see :func:`wheel_speeds`."""
     half = track / 2
     wheels = np.empty((len(v), 2))
     left, right = wheels[:, 0], wheels[:, 1]
     np.divide(v - w * half, wheel_radius, out=left)
     np.divide(v + w * half, wheel_radius, out=right)
     peak = np.maximum(np.abs(left), np.abs(right))  # [N]
-    if peak.max() > max_speed:  # else every scale is 1.0 (x * 1.0 == x)
+    if peak.max(initial=0.0) > max_speed:  # else every scale is 1.0 (x * 1.0 == x)
         wheels *= np.where(peak > max_speed, max_speed / np.maximum(peak, 1e-12), 1.0)[:, None]
     return wheels
+
+
+def body_command(pose: np.ndarray, ref: np.ndarray, ref_vel: np.ndarray, gains: Gains) -> np.ndarray:
+    """Body velocity commands float[N, 2] (v m/s, omega rad/s) from pose/ref float[N, 3] and ref_vel float[N, 2]."""
+    return np.stack(_tracking_law(pose, ref, ref_vel, gains), axis=-1)
+
+
+def wheel_command(pose: np.ndarray, ref: np.ndarray, ref_vel: np.ndarray, gains: Gains, wheel_radius: float,
+                  track: float, max_speed: float, cos_sin: tuple | None = None) -> np.ndarray:  # fmt: skip
+    """``wheel_speeds(body_command(pose, ref, ref_vel, gains), ...)`` without the stacking in between (the same
+    numbers): the executor's per-control-period hot path.  ``cos_sin``: see :func:`tracking_errors`."""
+    return _wheels(*_tracking_law(pose, ref, ref_vel, gains, cos_sin), wheel_radius, track, max_speed)
 
 
 def wheel_speeds(cmd: np.ndarray, wheel_radius: float, track: float, max_speed: float) -> np.ndarray:
@@ -89,12 +91,7 @@ def wheel_speeds(cmd: np.ndarray, wheel_radius: float, track: float, max_speed: 
 
     When a wheel would exceed ``max_speed`` both are scaled down together, so the path curvature is kept.
     """
-    v, w = cmd[:, 0], cmd[:, 1]
-    half = track / 2
-    wheels = np.stack([(v - w * half) / wheel_radius, (v + w * half) / wheel_radius], axis=-1)  # [N, 2]
-    peak = np.abs(wheels).max(axis=1, keepdims=True)  # [N, 1]
-    scale = np.where(peak > max_speed, max_speed / np.maximum(peak, 1e-12), 1.0)
-    return wheels * scale
+    return _wheels(cmd[:, 0], cmd[:, 1], wheel_radius, track, max_speed)
 
 
 def predict_pose(pose: np.ndarray, pending: np.ndarray, lag: np.ndarray, wheel_radius: float, track: float,
