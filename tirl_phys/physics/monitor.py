@@ -25,6 +25,7 @@ import math
 
 import numpy as np
 
+from .control import yaw_from_quat
 from .footprint import box_distance
 
 #: pairs that could be closer than this (m) are measured exactly at every physics step
@@ -289,9 +290,7 @@ class Monitor:
         fresh gathers, not copied) and evaluated together when the interval is taken: the same numbers, in one
         pass of numpy calls per sample instead of one per control period."""
         if yaw is None:
-            q = qpos_base[:, 3:7]
-            w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-            yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+            yaw = yaw_from_quat(qpos_base[:, 3:7])
         c, sn = cos_sin if cos_sin is not None else (np.cos(yaw), np.sin(yaw))
         self._periods.append((qpos_base, qvel_base, wheel_vel, c, sn))
         return c, sn
