@@ -546,9 +546,13 @@ class TwinExecutor(Executor):
         # the references of this period, then the physics steps
         ref_now, vel_now = self._refs(0)
         self._command(ref_now, vel_now)
-        for s in range(1, sub + 1):
+
+        def ref_at(s: int) -> np.ndarray:
+            # the reference is only needed at the physics step that records a sample
             due = float(self.data.time) + cfg.sim_dt >= self._next_record - 1e-9
-            self._physics_step(self._refs(s)[0] if due else ref_now)
+            return self._refs(s + 1)[0] if due else ref_now
+
+        self._steps(sub, ref_at)  # the executor's physics steps (nothing-due steps in one mj_step call)
         # every robot's profile clock advances one period, at the rate its safety layer allows (1 without one)
         rate = self.safety.rate if self.safety is not None and self.safety.enabled else None
         for i, m in enumerate(self._motion):

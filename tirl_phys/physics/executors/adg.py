@@ -369,7 +369,7 @@ class GraphRun:
 
     def _profiles_done(self) -> np.ndarray:
         """bool[N]: the robot's turn or move profile has played out (``_profile_done`` for every robot at once)."""
-        return self.p_on & ((self.clock - self.p_t0 + 1e-9).astype(np.int64) >= self.p_last)
+        return self.p_on & (self._profile_index(slice(None)) >= self.p_last)
 
     def robot_steps(self) -> np.ndarray:
         """int[N]: the plan step of the move each robot is executing (in a merged run, of the cell it crosses), or
@@ -435,32 +435,30 @@ class GraphRun:
         self.tick += 1
         self.clock += self.sub if self.layer is None else self.sub * self.layer.rate
 
-    def _refs(self, offset: int, ahead: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Every robot's reference pose / velocity ``offset`` (+ ``ahead[i]``) physics steps into this period."""
-        ref_now, vel_now = self.hold.copy(), self.zero.copy()
+    def _refs(self, offset: int) -> tuple[np.ndarray, np.ndarray]:
+        """Every robot's reference pose / velocity ``offset`` physics steps into this period."""
         on = np.flatnonzero(self.p_on)
-        if len(on):
-            j = (self.clock[on] - self.p_t0[on] + 1e-9).astype(np.int64) + offset  # int(): truncation, as here
-            if ahead is not None:
-                j += ahead[on].astype(np.int64)
-            rows = self.p_off[on] + np.minimum(j, self.p_last[on])
-            ref_now[on] = self.bank_ref[rows]
-            vel_now[on] = self.bank_vel[rows]
-        return ref_now, vel_now
+        return self._refs_at(on, self._profile_index(on) + offset)
 
     def _refs_ahead(self, ahead: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
-        """The references now and ``ahead[i]`` physics steps later, in one pass over the robots."""
-        ref_now, vel_now = self.hold.copy(), self.zero.copy()
-        ref_ahead, vel_ahead = self.hold.copy(), self.zero.copy()
+        """The references now and ``ahead[i]`` physics steps later, from one index pass over the robots."""
         on = np.flatnonzero(self.p_on)
+        j = self._profile_index(on)
+        return (*self._refs_at(on, j), self._refs_at(on, j + ahead[on].astype(np.int64)))
+
+    def _profile_index(self, on: np.ndarray | slice) -> np.ndarray:
+        """int[...]: the sample of their profiles the robots ``on`` (indices, or a slice) are at now (int():
+        truncation)."""
+        return (self.clock[on] - self.p_t0[on] + 1e-9).astype(np.int64)
+
+    def _refs_at(self, on: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """References float[N, 3] / velocities float[N, 2]: sample j (clipped to the last) of the profiles of the
+        robots ``on``, the hold pose at rest for every other robot."""
+        ref, vel = self.hold.copy(), self.zero.copy()
         if len(on):
-            j = (self.clock[on] - self.p_t0[on] + 1e-9).astype(np.int64)  # int(): truncation, as in _refs
-            off, last = self.p_off[on], self.p_last[on]
-            rows = off + np.minimum(j, last)
-            ref_now[on], vel_now[on] = self.bank_ref[rows], self.bank_vel[rows]
-            rows = off + np.minimum(j + ahead[on].astype(np.int64), last)
-            ref_ahead[on], vel_ahead[on] = self.bank_ref[rows], self.bank_vel[rows]
-        return ref_now, vel_now, (ref_ahead, vel_ahead)
+            rows = self.p_off[on] + np.minimum(j, self.p_last[on])
+            ref[on], vel[on] = self.bank_ref[rows], self.bank_vel[rows]
+        return ref, vel
 
     def _plan_step(self) -> None:
         """Plan mode: the trace's step is the lowest plan step any robot has still to start."""
