@@ -369,6 +369,58 @@ def test_lane_and_per_robot_cutoff_culls_keep_every_field_return_of_the_full_sca
     assert checked > 100  # the poses do put geoms into the lanes
 
 
+def test_many_robot_sector_scan_equals_the_full_scan_in_each_sector_and_hit_reads_hit_geom():
+    """Seven robots scanning forward, backward and all around in one scan: each robot's sector beams read the
+    full scan's ranges and geoms (the others nothing), and ``hit(i, b)`` (resolved per robot) is ``hit_geom``."""
+    sc = Scenario.from_dict({"name": "s", "cell_size": 0.5, "grid": ["..#.#...", "........", "#..#..#.", "........"],
+                             "starts": [[0, 0], [1, 1], [1, 4], [3, 0], [3, 5], [1, 7], [3, 7]],
+                             "goals": [[0, 1], [1, 2], [1, 5], [3, 1], [3, 6], [0, 7], [2, 7]]})  # fmt: skip
+    scene = build_scene(sc)
+    spec = ScannerSpec(beams=120, range_noise=0.0)
+    rng = np.random.default_rng(11)
+    n, half = len(sc.starts), math.radians(50)
+    seen = 0
+    for _ in range(10):
+        pose = _poses(scene, rng.uniform(-math.pi, math.pi, n))
+        sector = rng.choice([-1.0, 0.0, 1.0], n)
+        f = Scanner(scene.model, scene.body, scene.geom_robot, spec)
+        full, full_geom = f.scan(scene.data, pose).copy(), f.hit_geom.copy()
+        s = Scanner(scene.model, scene.body, scene.geom_robot, spec)
+        part = s.scan(scene.data, pose, sector=sector, half_angle=half).copy()
+        hits = np.array([[s.hit(i, b) for b in range(120)] for i in range(n)])
+        assert np.array_equal(hits, s.hit_geom)
+        centre = np.where(sector > 0, 0.0, math.pi)[:, None]
+        mine = (np.abs(np.angle(np.exp(1j * (s.angles[None] - centre)))) <= half) | (sector == 0)[:, None]
+        assert np.array_equal(part[mine], full[mine]) and np.all(np.isinf(part[~mine]))
+        assert np.array_equal(s.hit_geom[mine], full_geom[mine]) and np.all(s.hit_geom[~mine] == -1)
+        seen += int(np.isfinite(part).sum())
+    assert seen > 200
+
+
+def test_neighbour_lists_give_the_scans_of_a_fresh_scanner_while_robots_drive():
+    """The static geoms' neighbour lists (kept across scans, rebuilt past the skin) give every scan of a robot
+    driving down the rows exactly the ranges and geoms of a scanner that tests every geom."""
+    scene = build_scene(_scenario())
+    spec = ScannerSpec(beams=120, range_noise=0.0)
+    kept = Scanner(scene.model, scene.body, scene.geom_robot, spec)
+    q = scene.data.qpos
+    x0 = q[scene.qpos_adr].copy()
+    for k in range(60):
+        q[scene.qpos_adr] = x0 + 0.04 * k * np.array([1.0, -1.0, 0.0])  # 2.4 m along the rows
+        mujoco.mj_kinematics(scene.model, scene.data)
+        pose = _poses(scene, [0.0, math.pi, 0.0])
+        reach = np.array([1.0, 1.5, 0.8]) + 0.3 * math.sin(k)  # reach changing with speed
+        args = dict(cutoff=reach, sector=np.array([1.0, 1.0, 0.0]), half_angle=math.radians(50), lane=0.15)
+        a = kept.scan(scene.data, pose, **args).copy()
+        fresh = Scanner(scene.model, scene.body, scene.geom_robot, spec)
+        fresh._neighbours = lambda pose, act, reach, gpos, rbound, near, s=fresh: (  # every static geom
+            np.array([0, *[len(s._st_live) * (i + 1) for i in range(len(pose))]]), np.tile(s._st_live, len(pose))
+        )
+        b = fresh.scan(scene.data, pose, **args)
+        assert np.array_equal(a, b) and np.array_equal(kept.hit_geom, fresh.hit_geom)
+    assert 2 <= kept.rebuilds < 30
+
+
 def _events():
     return [
         {"time": 1.0, "robot": 0, "kind": "slowdown", "cause": "robot 1"},

@@ -156,16 +156,26 @@ def field_hits_ranges(ranges: np.ndarray, cos: np.ndarray, sin: np.ndarray, dire
                       half_length: float, half_width: float, prot: np.ndarray, warn: np.ndarray, side_margin: float,
                       turn: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """:func:`field_hits` straight from the scan: ranges float[N, B] (inf: none) and the beams' cos / sin float[B]
-    (robot frame), without building the points.  Returns (protective bool[N], warning bool[N])."""
-    sign = np.where(direction == 0, 1.0, direction)[:, None]
-    ahead = ranges * cos * sign - half_length  # [N, B] beyond the leading edge along the travel direction (inf: none)
-    in_warn = np.abs(ranges * sin) <= half_width + side_margin
-    in_warn &= (ahead > -1e-9) & (ahead <= warn[:, None]) & (direction != 0)[:, None]
-    in_prot = in_warn & (ahead <= prot[:, None])
+    (robot frame), without building the points.  Returns (protective bool[N], warning bool[N]).
+
+    Only the returns are evaluated (a beam that saw nothing is in no field): a travel field's scan holds a few
+    dozen among thousands of beams."""
+    N, B = ranges.shape
+    flat = np.flatnonzero(np.isfinite(ranges))  # [H] the returns
+    row, col = flat // B, flat % B
+    r = ranges.reshape(-1)[flat]
+    d = direction[row]
+    ahead = r * cos[col] * np.where(d == 0, 1.0, d) - half_length  # [H] beyond the leading edge, along the travel
+    in_warn = np.abs(r * sin[col]) <= half_width + side_margin
+    in_warn &= (ahead > -1e-9) & (ahead <= warn[row]) & (d != 0)
+    in_prot = in_warn & (ahead <= prot[row])
     if turn is not None:
-        tr = np.nan_to_num(np.asarray(turn, dtype=np.float64), nan=0.0)
-        in_prot |= (tr > 0)[:, None] & (ranges <= tr[:, None])
-    return in_prot.any(axis=1), in_warn.any(axis=1)
+        tr = np.nan_to_num(np.asarray(turn, dtype=np.float64), nan=0.0)[row]
+        in_prot |= (tr > 0) & (r <= tr)
+    hit_p, hit_w = np.zeros(N, dtype=bool), np.zeros(N, dtype=bool)
+    hit_p[row[in_prot]] = True
+    hit_w[row[in_warn]] = True
+    return hit_p, hit_w
 
 
 def ramp_limit(current: np.ndarray, target: np.ndarray, down: float, up: float, dt: float) -> np.ndarray:
@@ -572,7 +582,7 @@ class SafetyLayer:
         """What robot i's nearest return in its fields is: robot k, shelf, wall or an unplanned obstacle."""
         sc = self.ex.scene
         r = self.scanner.ranges[i]
-        g = int(self.scanner.hit_geom[i, int(np.argmin(np.where(np.isfinite(r), r, np.inf)))])
+        g = self.scanner.hit(i, int(np.argmin(np.where(np.isfinite(r), r, np.inf))))
         if g < 0:
             return "object"
         if sc.geom_robot[g] >= 0:

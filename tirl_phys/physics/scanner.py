@@ -77,6 +77,9 @@ _BOX, _CYL, _SPHERE = (
     int(mujoco.mjtGeom.mjGEOM_SPHERE),
 )
 METHODS = ("batched", "mujoco")
+#: the neighbour lists' skin (m): a list holds the static geoms within a robot's reach plus this when it was made,
+#: and is made again once the robot has moved (or its reach grown) by more than that
+_SKIN = 0.5
 
 
 class Scanner:
@@ -104,7 +107,8 @@ class Scanner:
         self._rng = rng if rng is not None else np.random.default_rng(0)
         N, B = len(self.body), self.spec.beams
         self.ranges = np.full((N, B), np.inf)
-        self.hit_geom = np.full((N, B), -1, dtype=np.int64)
+        self._hit_geom = np.full((N, B), -1, dtype=np.int64)
+        self._casts: list = []  # the batched casts of the last scan whose geoms are not yet in _hit_geom
         self.refresh(robot_geom)
         self.reset()
 
@@ -122,13 +126,18 @@ class Scanner:
         # geoms welded to the world (shelves, walls) never move: their poses are read once per run
         self._moving = (m.body_weldid[body] != 0) | (m.body_mocapid[body] >= 0)  # robots, mocap obstacles
         self._pose_cache = None
+        self._nlist = None  # the static geoms' neighbour lists (_neighbours)
+        self._sectors = None
         # the mj_multiRay reference sees the same geoms: solid ones in group 0-5 (all), minus non-solid by group
         self._groups = None
 
     def reset(self) -> None:
         self._pose_cache = None
+        self._nlist = None
+        self.rebuilds = 0  # neighbour-list builds (batched caster)
         self.ranges[:] = np.inf
-        self.hit_geom[:] = -1
+        self._hit_geom[:] = -1
+        self._casts = []
         self._next = 0.0
         self.scans = 0  # scans taken (fleet-wide)
 
@@ -193,7 +202,8 @@ class Scanner:
         solid = np.zeros(m.ngeom, dtype=bool)
         solid[self._geoms] = True
         self.ranges[:] = np.inf
-        self.hit_geom[:] = -1
+        self._hit_geom[:] = -1
+        self._casts = []
         for i in np.flatnonzero(on):
             pnt = np.array([pose[i, 0], pose[i, 1], self.spec.height])
             mujoco.mj_multiRay(m, data, pnt, vec[i].reshape(-1), None, 1, int(self.body[i]), gid, dist, None, B, reach)
@@ -203,7 +213,7 @@ class Scanner:
             bad |= ~solid[np.maximum(gid, 0)]
             r[bad] = np.inf
             self.ranges[i] = r
-            self.hit_geom[i] = np.where(bad, -1, gid)
+            self._hit_geom[i] = np.where(bad, -1, gid)
 
     def _scan_batched(self, data: mujoco.MjData, pose: np.ndarray, reach: np.ndarray, on: np.ndarray,
                       sector: np.ndarray | None, half_angle: float, lane: float | None = None) -> None:  # fmt: skip
@@ -222,6 +232,8 @@ class Scanner:
             # what does not change during a run, gathered once
             self._live_static = (G, mv, G[mv], self._rbound[live], self._size[live], self._owner[live],
                                  self._type[live])  # fmt: skip
+            self._mv_live, self._st_live = mv, np.flatnonzero(~self._moving[live])
+            self._nlist = None
         G, mv, G_mv, rbound, size, owner, typ = self._live_static
         gpos, gmat = self._pose_cache  # [G, 3], [G, 3, 3] (columns: the geom's axes in the world)
         gpos[mv] = data.geom_xpos[G_mv]
@@ -229,40 +241,37 @@ class Scanner:
         # geoms that cross the scan plane (bounding sphere) and lie within reach of the robot, not its own
         near_plane = np.abs(gpos[:, 2] - h) <= rbound
         self.ranges[:] = np.inf
-        self.hit_geom[:] = -1
+        self._hit_geom[:] = -1
+        self._casts = []
         act = np.flatnonzero(on)  # [A] the scanning robots (standing ones have no field)
         if len(act) == 0:
             return
-        rx = pose[act, None, 0] - gpos[None, :, 0]  # [A, G]
-        ry = pose[act, None, 1] - gpos[None, :, 1]
-        # the bounding circle within reach (squared distances: no square root over every robot-geom pair)
-        cand = rx * rx + ry * ry < (reach[act, None] + rbound[None]) ** 2
-        cand &= near_plane[None] & (owner[None] != act[:, None])
-        ai, gi = np.nonzero(cand)  # pairs, sorted by robot
-        ri = act[ai]
+        ri, gi = self._candidates(pose, act, reach, gpos, rbound, near_plane, owner)  # sorted by robot, then geom
+        rx = pose[ri, 0] - gpos[gi, 0]  # [P] the robot's centre from the geom's
+        ry = pose[ri, 1] - gpos[gi, 1]
         # boxes: the distance to their footprint in the plane (the bounding circle of a long shelf or the border
         # wall is far too loose); a box tilted out of the plane keeps its bounding circle
         box = (typ[gi] == _BOX) & (np.abs(gmat[gi, 2, 2]) > 1.0 - 1e-6)
         if box.any():
-            k, g = ai[box], gi[box]
-            ex, ey = rx[k, g], ry[k, g]
+            g = gi[box]
+            ex, ey = rx[box], ry[box]
             lx = np.abs(ex * gmat[g, 0, 0] + ey * gmat[g, 1, 0]) - size[g, 0]
             ly = np.abs(ex * gmat[g, 0, 1] + ey * gmat[g, 1, 1]) - size[g, 1]
             ok = np.ones(len(ri), dtype=bool)
             ok[box] = np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0)) < reach[ri[box]]
-            ai, ri, gi = ai[ok], ri[ok], gi[ok]
+            ri, gi, rx, ry = ri[ok], gi[ok], rx[ok], ry[ok]
         if len(ri) == 0:
             return
         sec = np.zeros(N) if sector is None or half_angle >= math.pi else np.asarray(sector, dtype=np.float64)
         full = sec[ri] == 0
-        use, allowed = np.ones(len(ri), dtype=bool), None  # pairs to cast; beams each pair may use (None: all)
+        use = np.ones(len(ri), dtype=bool)  # the pairs to cast
         if not full.all():
             # beams within +-half_angle of the travel direction, and geoms whose bounding circle reaches that sector
-            pa, pr, pg = ai[~full], ri[~full], gi[~full]
+            pr, pg, px, py = ri[~full], gi[~full], rx[~full], ry[~full]
             sign = sec[pr]
-            bearing = np.arctan2(-ry[pa, pg], -rx[pa, pg]) - pose[pr, 2] - np.where(sign > 0, 0.0, math.pi)
+            bearing = np.arctan2(-py, -px) - pose[pr, 2] - np.where(sign > 0, 0.0, math.pi)
             off = np.abs((bearing + math.pi) % (2 * math.pi) - math.pi)
-            dist = np.hypot(rx[pa, pg], ry[pa, pg])
+            dist = np.hypot(px, py)
             spread = np.where(
                 dist <= rbound[pg], math.pi, np.arcsin(np.clip(rbound[pg] / np.maximum(dist, 1e-9), 0, 1))
             )
@@ -272,7 +281,7 @@ class Scanner:
                 # footprint's extent across the lane, anything else by its bounding radius
                 th = pose[pr, 2]
                 ux, uy = -np.sin(th), np.cos(th)  # [Q] the robot's left axis
-                across = np.abs(-rx[pa, pg] * ux - ry[pa, pg] * uy)  # the geom centre's distance from the lane axis
+                across = np.abs(-px * ux - py * uy)  # the geom centre's distance from the lane axis
                 ext = rbound[pg].copy()
                 upright = (typ[pg] == _BOX) & (np.abs(gmat[pg, 2, 2]) > 1.0 - 1e-6)
                 if upright.any():
@@ -283,28 +292,99 @@ class Scanner:
                     )
                 keep &= across - ext <= lane + 1e-9
             use[~full] = keep
-            fwd, rev = (
-                np.abs((self.angles - c + math.pi) % (2 * math.pi) - math.pi) <= half_angle for c in (0, math.pi)
-            )
-            allowed = np.ones((len(ri), self.spec.beams), dtype=bool)  # [P, B]
-            allowed[~full] = np.where((sign > 0)[:, None], fwd[None], rev[None])
-            allowed = allowed[use]
-        # one cast for every pair (the beam sets differ per robot: the sizes are small, the calls are what costs)
-        self._cast(pose, gpos, gmat, G, size, typ, ri[use], gi[use], np.arange(self.spec.beams), reach, allowed)
+        ri, gi = ri[use], gi[use]
+        B = self.spec.beams
+        sectors = self._sector_beams(half_angle)
+        sign = sec[ri]
+        whole = sign == 0 if sectors is not None else np.ones(len(ri), dtype=bool)
+        if whole.any():  # robots scanning all around (a turn's disc field, or no sector given)
+            self._cast(pose, gpos, gmat, G, size, typ, ri[whole], gi[whole], np.arange(B)[None], reach)
+        if not whole.all():
+            # each travel-field pair casts only its sector's beams (a quarter of the circle or less: the array
+            # sizes are what costs), forward and backward ones in one cast with a row of beam indices per pair
+            fwd, rev = sectors
+            part = ~whole
+            beams = np.where((sign[part] > 0)[:, None], fwd[None], rev[None])  # [P, K]
+            self._cast(pose, gpos, gmat, G, size, typ, ri[part], gi[part], beams, reach)
 
-    def _cast(self, pose, gpos, gmat, G, size_all, typ_all, ri, gi, beams: np.ndarray, reach: np.ndarray,
-              allowed: np.ndarray | None = None) -> None:  # fmt: skip
-        """Cast beams int[K] of the pairs (robot ri, geom gi: sorted by robot) and write the robots' ranges;
-        ``allowed`` bool[P, K]: the beams each pair may use (the others read inf), None: all."""
+    def _candidates(self, pose: np.ndarray, act: np.ndarray, reach: np.ndarray, gpos: np.ndarray, rbound: np.ndarray,
+                    near_plane: np.ndarray, owner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """The (robot, live geom) pairs whose bounding circle lies within the robot's reach and that cross the scan
+        plane, not the robot's own: int[P] each, sorted by robot, then geom.  The moving geoms are tested every
+        scan; the static ones (shelves, walls) only those on each robot's neighbour list (a Verlet list: the
+        static geoms within its reach plus a skin when the list was made, rebuilt once a robot has moved or its
+        reach has grown by more than the skin), so the exact test runs on a few pairs instead of every
+        robot-geom pair, with the same pairs."""
+        mv = self._mv_live
+        rx = pose[act, None, 0] - gpos[None, mv, 0]  # [A, M]
+        ry = pose[act, None, 1] - gpos[None, mv, 1]
+        # the bounding circle within reach (squared distances: no square root over every robot-geom pair)
+        cand = rx * rx + ry * ry < (reach[act, None] + rbound[None, mv]) ** 2
+        cand &= near_plane[None, mv] & (owner[None, mv] != act[:, None])
+        am, jm = np.nonzero(cand)
+        ptr, nb = self._neighbours(pose, act, reach, gpos, rbound, near_plane)
+        lens = ptr[act + 1] - ptr[act]  # [A]
+        a_s = np.repeat(np.arange(len(act)), lens)
+        at = np.repeat(ptr[act] - np.cumsum(lens) + lens, lens) + np.arange(int(lens.sum()))
+        gs = nb[at]
+        r = act[a_s]
+        sx, sy = pose[r, 0] - gpos[gs, 0], pose[r, 1] - gpos[gs, 1]
+        ok = sx * sx + sy * sy < (reach[r] + rbound[gs]) ** 2
+        ai = np.concatenate((a_s[ok], am))
+        gi = np.concatenate((gs[ok], mv[jm]))
+        order = np.argsort(ai * len(gpos) + gi, kind="stable")
+        return act[ai[order]], gi[order]
+
+    def _neighbours(self, pose: np.ndarray, act: np.ndarray, reach: np.ndarray, gpos: np.ndarray,
+                    rbound: np.ndarray, near_plane: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """Each robot's static neighbour list as CSR (ptr int[N + 1], live geom indices), rebuilt when a scanning
+        robot's displacement since the build plus its reach exceeds the radius it was built for."""
+        nl = self._nlist
+        if nl is not None:
+            ptr, nb, origin, radius = nl
+            moved = np.hypot(pose[act, 0] - origin[act, 0], pose[act, 1] - origin[act, 1])
+            if np.all(moved + reach[act] <= radius[act]):
+                return ptr, nb
+        st = self._st_live
+        origin = pose[:, :2].copy()
+        radius = reach + _SKIN  # [N]
+        rx = origin[:, None, 0] - gpos[None, st, 0]  # [N, S]
+        ry = origin[:, None, 1] - gpos[None, st, 1]
+        near = (rx * rx + ry * ry < (radius[:, None] + rbound[None, st]) ** 2 + 1e-9) & near_plane[None, st]
+        rows, cols = np.nonzero(near)
+        ptr = np.concatenate(([0], np.cumsum(np.bincount(rows, minlength=len(pose)))))
+        self._nlist = (ptr, st[cols], origin, radius)
+        self.rebuilds += 1
+        return ptr, st[cols]
+
+    def _sector_beams(self, half_angle: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """The beams within +-half_angle of forward and of backward, int[K] each (the shorter padded with its
+        last beam, so both have K; None: every beam, a full circle); made once per half angle."""
+        if half_angle >= math.pi:
+            return None
+        if self._sectors is None or self._sectors[0] != half_angle:
+            fwd, rev = (
+                np.flatnonzero(np.abs((self.angles - c + math.pi) % (2 * math.pi) - math.pi) <= half_angle)
+                for c in (0, math.pi)
+            )
+            K = max(len(fwd), len(rev))
+            fwd, rev = (np.concatenate((b, np.full(K - len(b), b[-1]))) for b in (fwd, rev))
+            self._sectors = (half_angle, (fwd, rev))
+        return self._sectors[1]
+
+    def _cast(self, pose, gpos, gmat, G, size_all, typ_all, ri, gi, beams: np.ndarray, reach: np.ndarray) -> None:
+        """Cast the pairs (robot ri, geom gi: sorted by robot; a robot's pairs share one beam row) and write the
+        robots' ranges; ``beams`` int[P, K] (or [1, K] for all pairs): each pair's beam indices (a repeated index
+        casts the same ray twice)."""
         if len(ri) == 0:
             return
         h = self.spec.height
-        K = len(beams)
-        cb, sb = self.cos[beams], self.sin[beams]
-        th = pose[:, 2:3]
+        K = beams.shape[1]
+        cb, sb = self.cos[beams], self.sin[beams]  # [P, K] or [1, K]
+        th = pose[ri, 2:3]  # [P, 1]
         c, s = np.cos(th), np.sin(th)
-        vx = (c * cb - s * sb)[ri]  # [P, K] world beam directions (horizontal: z = 0)
-        vy = (s * cb + c * sb)[ri]
+        vx = c * cb - s * sb  # [P, K] world beam directions (horizontal: z = 0)
+        vy = s * cb + c * sb
         R = gmat[gi]  # [P, 3, 3]
         rel = np.empty((len(ri), 3))  # [P, 3] the scan origin (robot centre at the scan height) from the geom
         rel[:, :2] = pose[ri, :2] - gpos[gi, :2]
@@ -323,15 +403,37 @@ class Scanner:
                 elif len(sel):
                     t[sel] = fn(lo[sel], [x[sel] for x in ld], size[sel])
         t[~(t <= reach[ri, None])] = np.inf
-        if allowed is not None:
-            t[~allowed] = np.inf
         starts = np.concatenate(([0], np.flatnonzero(ri[1:] != ri[:-1]) + 1))  # first pair of each robot
         robots = ri[starts]
+        rows = np.broadcast_to(beams, (len(ri), K))[starts]  # [n, K] each robot's beams
         best = np.minimum.reduceat(t, starts, axis=0)  # [n, K]
-        self.ranges[robots[:, None], beams[None, :]] = best
-        arg = _argmin_segments(t, starts, best)  # [n, K] pair index of each beam's nearest hit
-        geom = G[gi[arg]]
-        self.hit_geom[robots[:, None], beams[None, :]] = np.where(np.isfinite(best), geom, -1)
+        self.ranges[robots[:, None], rows] = best
+        # which geom each beam hit is only read for a few robots (what is in a field, a group's partners): kept
+        # to be resolved when asked for (hit_geom, hit)
+        self._casts.append((t, starts, robots, rows, G[gi], best))
+
+    @property
+    def hit_geom(self) -> np.ndarray:
+        """The geom each beam of the last scan hit, int[N, B] (-1: none)."""
+        for t, starts, robots, rows, geoms, best in self._casts:
+            arg = _argmin_segments(t, starts, best)  # [n, K] pair index of each beam's nearest hit
+            self._hit_geom[robots[:, None], rows] = np.where(np.isfinite(best), geoms[arg], -1)
+        self._casts = []
+        return self._hit_geom
+
+    def hit(self, robot: int, beam: int) -> int:
+        """The geom robot's beam hit in the last scan (-1: none): ``hit_geom[robot, beam]`` without resolving
+        the whole scan."""
+        for t, starts, robots, rows, geoms, best in self._casts:
+            k = np.searchsorted(robots, robot)
+            if k < len(robots) and robots[k] == robot:
+                at = np.flatnonzero(rows[k] == beam)
+                if len(at) == 0 or not np.isfinite(best[k, at[0]]):
+                    return -1
+                b = int(at[0])
+                end = starts[k + 1] if k + 1 < len(starts) else len(t)
+                return int(geoms[starts[k] + int(np.argmin(t[starts[k] : end, b]))])
+        return int(self._hit_geom[robot, beam])
 
     def points(self, ranges: np.ndarray | None = None) -> np.ndarray:
         """Returns float[N, B, 2] in each robot's own frame (x forward, y left); no return: inf."""
