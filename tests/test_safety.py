@@ -414,7 +414,8 @@ def test_neighbour_lists_give_the_scans_of_a_fresh_scanner_while_robots_drive():
         a = kept.scan(scene.data, pose, **args).copy()
         fresh = Scanner(scene.model, scene.body, scene.geom_robot, spec)
         fresh._neighbours = lambda pose, act, reach, gpos, rbound, near, s=fresh: (  # every static geom
-            np.array([0, *[len(s._st_live) * (i + 1) for i in range(len(pose))]]), np.tile(s._st_live, len(pose))
+            np.array([0, *[len(s._st_live) * (i + 1) for i in range(len(pose))]]),
+            np.tile(s._st_live, len(pose)),
         )
         b = fresh.scan(scene.data, pose, **args)
         assert np.array_equal(a, b) and np.array_equal(kept.hit_geom, fresh.hit_geom)
