@@ -398,8 +398,8 @@ def test_many_robot_sector_scan_equals_the_full_scan_in_each_sector_and_hit_read
 
 
 def test_neighbour_lists_give_the_scans_of_a_fresh_scanner_while_robots_drive():
-    """The static geoms' neighbour lists (kept across scans, rebuilt past the skin) give every scan of a robot
-    driving down the rows exactly the ranges and geoms of a scanner that tests every geom."""
+    """The neighbour lists (kept across scans, made again past the skin) give every scan of robots driving
+    down the rows towards each other exactly the ranges and geoms of a scanner that tests every geom."""
     scene = build_scene(_scenario())
     spec = ScannerSpec(beams=120, range_noise=0.0)
     kept = Scanner(scene.model, scene.body, scene.geom_robot, spec)
@@ -413,9 +413,9 @@ def test_neighbour_lists_give_the_scans_of_a_fresh_scanner_while_robots_drive():
         args = dict(cutoff=reach, sector=np.array([1.0, 1.0, 0.0]), half_angle=math.radians(50), lane=0.15)
         a = kept.scan(scene.data, pose, **args).copy()
         fresh = Scanner(scene.model, scene.body, scene.geom_robot, spec)
-        fresh._neighbours = lambda pose, act, reach, gpos, rbound, near, s=fresh: (  # every static geom
-            np.array([0, *[len(s._st_live) * (i + 1) for i in range(len(pose))]]),
-            np.tile(s._st_live, len(pose)),
+        fresh._neighbours = lambda pose, act, reach, gpos, rbound: (  # every geom on every robot's list
+            np.arange(len(pose) + 1) * len(gpos),
+            np.tile(np.arange(len(gpos)), len(pose)),
         )
         b = fresh.scan(scene.data, pose, **args)
         assert np.array_equal(a, b) and np.array_equal(kept.hit_geom, fresh.hit_geom)

@@ -170,8 +170,8 @@ def field_hits_ranges(ranges: np.ndarray, cos: np.ndarray, sin: np.ndarray, dire
     in_warn &= (ahead > -1e-9) & (ahead <= warn[row]) & (d != 0)
     in_prot = in_warn & (ahead <= prot[row])
     if turn is not None:
-        tr = np.nan_to_num(np.asarray(turn, dtype=np.float64), nan=0.0)[row]
-        in_prot |= (tr > 0) & (r <= tr)
+        tr = np.asarray(turn, dtype=np.float64)[row]
+        in_prot |= (tr > 0) & (r <= tr)  # (a NaN radius is no disc: NaN > 0 is False)
     hit_p, hit_w = np.zeros(N, dtype=bool), np.zeros(N, dtype=bool)
     hit_p[row[in_prot]] = True
     hit_w[row[in_warn]] = True
@@ -441,6 +441,7 @@ class SafetyLayer:
         self.protective = np.zeros(N, dtype=bool)  # the scanners' outputs of the last scan cycle
         self.warning = np.zeros(N, dtype=bool)
         self.seen = [""] * N
+        self._labels: dict[int, str] = {}  # geom -> what the events call it
         self._evaluated = -1
         self.prot_len = np.zeros(N)
         self.warn_len = np.zeros(N)
@@ -580,18 +581,27 @@ class SafetyLayer:
 
     def _what(self, i: int) -> str:
         """What robot i's nearest return in its fields is: robot k, shelf, wall or an unplanned obstacle."""
-        sc = self.ex.scene
         r = self.scanner.ranges[i]
-        g = self.scanner.hit(i, int(np.argmin(np.where(np.isfinite(r), r, np.inf))))
-        if g < 0:
-            return "object"
-        if sc.geom_robot[g] >= 0:
-            return f"robot {int(sc.geom_robot[g])}"
-        name = mujoco.mj_id2name(sc.model, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
-        if name.startswith("unplanned/"):
-            k = int(name.split("/")[1])
-            return f"unplanned {self.drops[k].kind} {list(self.drops[k].cell)}"
-        return "wall" if "wall" in name else "shelf"
+        return self._label(self.scanner.hit(i, int(np.argmin(r))))  # (no return reads inf: argmin finds a hit)
+
+    def _label(self, g: int) -> str:
+        """The name of what geom g is, as the events give it (made once per geom)."""
+        out = self._labels.get(g)
+        if out is None:
+            sc = self.ex.scene
+            if g < 0:
+                out = "object"
+            elif sc.geom_robot[g] >= 0:
+                out = f"robot {int(sc.geom_robot[g])}"
+            else:
+                name = mujoco.mj_id2name(sc.model, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
+                if name.startswith("unplanned/"):
+                    k = int(name.split("/")[1])
+                    out = f"unplanned {self.drops[k].kind} {list(self.drops[k].cell)}"
+                else:
+                    out = "wall" if "wall" in name else "shelf"
+            self._labels[g] = out
+        return out
 
     def drive(self, issued: np.ndarray, applied: np.ndarray) -> np.ndarray:
         """issued: this period's wheel commands float[N, 2] (before the delay line, kept for the prediction);

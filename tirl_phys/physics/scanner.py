@@ -232,7 +232,7 @@ class Scanner:
             # what does not change during a run, gathered once
             self._live_static = (G, mv, G[mv], self._rbound[live], self._size[live], self._owner[live],
                                  self._type[live])  # fmt: skip
-            self._mv_live, self._st_live = mv, np.flatnonzero(~self._moving[live])
+            self._mv_live = mv
             self._nlist = None
         G, mv, G_mv, rbound, size, owner, typ = self._live_static
         gpos, gmat = self._pose_cache  # [G, 3], [G, 3, 3] (columns: the geom's axes in the world)
@@ -310,52 +310,43 @@ class Scanner:
     def _candidates(self, pose: np.ndarray, act: np.ndarray, reach: np.ndarray, gpos: np.ndarray, rbound: np.ndarray,
                     near_plane: np.ndarray, owner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """The (robot, live geom) pairs whose bounding circle lies within the robot's reach and that cross the scan
-        plane, not the robot's own: int[P] each, sorted by robot, then geom.  The moving geoms are tested every
-        scan; the static ones (shelves, walls) only those on each robot's neighbour list (a Verlet list: the
-        static geoms within its reach plus a skin when the list was made, rebuilt once a robot has moved or its
-        reach has grown by more than the skin), so the exact test runs on a few pairs instead of every
-        robot-geom pair, with the same pairs."""
-        mv = self._mv_live
-        rx = pose[act, None, 0] - gpos[None, mv, 0]  # [A, M]
-        ry = pose[act, None, 1] - gpos[None, mv, 1]
-        # the bounding circle within reach (squared distances: no square root over every robot-geom pair)
-        cand = rx * rx + ry * ry < (reach[act, None] + rbound[None, mv]) ** 2
-        cand &= near_plane[None, mv] & (owner[None, mv] != act[:, None])
-        am, jm = np.nonzero(cand)
-        ptr, nb = self._neighbours(pose, act, reach, gpos, rbound, near_plane)
+        plane, not the robot's own: int[P] each, sorted by robot, then geom.  Only the pairs on each robot's
+        neighbour list are tested (a Verlet list: the geoms within its reach plus a skin when the list was made,
+        made again once the robot and the geoms have moved, or its reach has grown, by more than the skin), so
+        the exact test runs on a few pairs instead of every robot-geom pair, and gives the same pairs."""
+        ptr, nb = self._neighbours(pose, act, reach, gpos, rbound)
         lens = ptr[act + 1] - ptr[act]  # [A]
-        a_s = np.repeat(np.arange(len(act)), lens)
-        at = np.repeat(ptr[act] - np.cumsum(lens) + lens, lens) + np.arange(int(lens.sum()))
-        gs = nb[at]
-        r = act[a_s]
-        sx, sy = pose[r, 0] - gpos[gs, 0], pose[r, 1] - gpos[gs, 1]
-        ok = sx * sx + sy * sy < (reach[r] + rbound[gs]) ** 2
-        ai = np.concatenate((a_s[ok], am))
-        gi = np.concatenate((gs[ok], mv[jm]))
-        order = np.argsort(ai * len(gpos) + gi, kind="stable")
-        return act[ai[order]], gi[order]
+        ri = np.repeat(act, lens)
+        gi = nb[np.repeat(ptr[act] - np.cumsum(lens) + lens, lens) + np.arange(int(lens.sum()))]
+        rx, ry = pose[ri, 0] - gpos[gi, 0], pose[ri, 1] - gpos[gi, 1]
+        # the bounding circle within reach (squared distances: no square root over every robot-geom pair)
+        ok = rx * rx + ry * ry < (reach[ri] + rbound[gi]) ** 2
+        ok &= near_plane[gi] & (owner[gi] != ri)
+        return ri[ok], gi[ok]
 
     def _neighbours(self, pose: np.ndarray, act: np.ndarray, reach: np.ndarray, gpos: np.ndarray,
-                    rbound: np.ndarray, near_plane: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-        """Each robot's static neighbour list as CSR (ptr int[N + 1], live geom indices), rebuilt when a scanning
-        robot's displacement since the build plus its reach exceeds the radius it was built for."""
+                    rbound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """Each robot's neighbour list as CSR (ptr int[N + 1], live geom indices in order), made again when a
+        scanning robot's displacement since it was made, plus the farthest any moving geom has moved, plus its
+        reach exceed the radius it was made for (then no geom within its reach can be missing)."""
         nl = self._nlist
+        mv = self._mv_live
         if nl is not None:
-            ptr, nb, origin, radius = nl
-            moved = np.hypot(pose[act, 0] - origin[act, 0], pose[act, 1] - origin[act, 1])
-            if np.all(moved + reach[act] <= radius[act]):
+            ptr, nb, origin, radius, mv_origin = nl
+            moved = np.hypot(pose[act, 0] - origin[act, 0], pose[act, 1] - origin[act, 1])  # [A]
+            dg = gpos[mv, :2] - mv_origin  # [M]
+            drift = float(np.sqrt((dg * dg).sum(axis=1).max())) if len(mv) else 0.0
+            if np.all(moved + drift + reach[act] <= radius[act]):
                 return ptr, nb
-        st = self._st_live
         origin = pose[:, :2].copy()
         radius = reach + _SKIN  # [N]
-        rx = origin[:, None, 0] - gpos[None, st, 0]  # [N, S]
-        ry = origin[:, None, 1] - gpos[None, st, 1]
-        near = (rx * rx + ry * ry < (radius[:, None] + rbound[None, st]) ** 2 + 1e-9) & near_plane[None, st]
-        rows, cols = np.nonzero(near)
+        rx = origin[:, None, 0] - gpos[None, :, 0]  # [N, G]
+        ry = origin[:, None, 1] - gpos[None, :, 1]
+        rows, cols = np.nonzero(rx * rx + ry * ry < (radius[:, None] + rbound[None]) ** 2 + 1e-9)
         ptr = np.concatenate(([0], np.cumsum(np.bincount(rows, minlength=len(pose)))))
-        self._nlist = (ptr, st[cols], origin, radius)
+        self._nlist = (ptr, cols, origin, radius, gpos[mv, :2].copy())
         self.rebuilds += 1
-        return ptr, st[cols]
+        return ptr, cols
 
     def _sector_beams(self, half_angle: float) -> tuple[np.ndarray, np.ndarray] | None:
         """The beams within +-half_angle of forward and of backward, int[K] each (the shorter padded with its
@@ -405,7 +396,8 @@ class Scanner:
         t[~(t <= reach[ri, None])] = np.inf
         starts = np.concatenate(([0], np.flatnonzero(ri[1:] != ri[:-1]) + 1))  # first pair of each robot
         robots = ri[starts]
-        rows = np.broadcast_to(beams, (len(ri), K))[starts]  # [n, K] each robot's beams
+        # [n, K] each robot's beams
+        rows = np.broadcast_to(beams, (len(starts), K)) if len(beams) == 1 else beams[starts]
         best = np.minimum.reduceat(t, starts, axis=0)  # [n, K]
         self.ranges[robots[:, None], rows] = best
         # which geom each beam hit is only read for a few robots (what is in a field, a group's partners): kept
