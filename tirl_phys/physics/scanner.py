@@ -175,7 +175,8 @@ class Scanner:
             reach = np.full(len(pose), self.spec.max_range)  # [N] per robot
             if cutoff is not None:
                 reach = np.minimum(np.broadcast_to(np.asarray(cutoff, dtype=np.float64), reach.shape), reach)
-            self._scan_batched(data, pose, reach, on, sector, half_angle, lane)
+            with np.errstate(divide="ignore", invalid="ignore"):  # (rays parallel to a slab: once per scan)
+                self._scan_batched(data, pose, reach, on, sector, half_angle, lane)
         sp = self.spec
         if sp.range_noise > 0:
             hit = np.isfinite(self.ranges)
@@ -386,12 +387,12 @@ class Scanner:
         size = size_all[gi]  # [P, 3]
         t = np.full((len(ri), K), np.inf)
         typ = typ_all[gi]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            for kind, fn in ((_BOX, _slab), (_CYL, _cylinder), (_SPHERE, _sphere)):
+        if typ.min() == typ.max():  # one kind of geom (mostly boxes: shelves, walls, hulls)
+            t = _SHAPES[int(typ[0])](lo, ld, size)
+        else:
+            for kind, fn in _SHAPES.items():
                 sel = np.flatnonzero(typ == kind)
-                if len(sel) == len(typ):
-                    t = fn(lo, ld, size)
-                elif len(sel):
+                if len(sel):
                     t[sel] = fn(lo[sel], [x[sel] for x in ld], size[sel])
         t[~(t <= reach[ri, None])] = np.inf
         starts = np.concatenate(([0], np.flatnonzero(ri[1:] != ri[:-1]) + 1))  # first pair of each robot
@@ -419,12 +420,12 @@ class Scanner:
         for t, starts, robots, rows, geoms, best in self._casts:
             k = np.searchsorted(robots, robot)
             if k < len(robots) and robots[k] == robot:
-                at = np.flatnonzero(rows[k] == beam)
-                if len(at) == 0 or not np.isfinite(best[k, at[0]]):
+                row = rows[k]
+                b = beam if len(row) == self.spec.beams and row[beam] == beam else int(np.argmax(row == beam))
+                if row[b] != beam or not best[k, b] < np.inf:
                     return -1
-                b = int(at[0])
                 end = starts[k + 1] if k + 1 < len(starts) else len(t)
-                return int(geoms[starts[k] + int(np.argmin(t[starts[k] : end, b]))])
+                return int(geoms[starts[k] + int(t[starts[k] : end, b].argmin())])
         return int(self._hit_geom[robot, beam])
 
     def points(self, ranges: np.ndarray | None = None) -> np.ndarray:
@@ -494,6 +495,9 @@ def _sphere(lo: np.ndarray, ld: list, size: np.ndarray) -> np.ndarray:
     disc = b * b - c
     sq = np.sqrt(np.maximum(disc, 0.0))
     return np.where(disc >= 0, _entry(-b - sq, -b + sq), np.inf)
+
+
+_SHAPES = {_BOX: _slab, _CYL: _cylinder, _SPHERE: _sphere}  # the ray casters by geom type
 
 
 def _argmin_segments(t: np.ndarray, starts: np.ndarray, best: np.ndarray) -> np.ndarray:
