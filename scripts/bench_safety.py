@@ -6,11 +6,16 @@
 Each row runs the greedy baseline policy closed-loop under the adg executor for ``--steps`` decision steps
 on a DHC 40x40 benchmark case (3 robots: the first three of a 4-robot case), once with ``--safety off`` and
 once with ``on`` (the realistic fleet: odometry, latency; the same fleet seed).  RTF = simulated seconds /
-CPU seconds of the run (one core; robust on a shared machine).  "cost" = 1 - RTF_on / RTF_off: the share of
-the real-time factor the safety layer takes (issue 21 target: <= 25% at 64 robots), from the best RTF of
-each mode over ``--repeats`` (off and on interleaved); "pair med" = the median over the repeats of each
-off/on pair's cost (robust to a load change between pairs); "layer share" = the
-layer's own wall time / the run's wall time (what the scanner and the safety functions themselves take).
+CPU seconds of the run (one core; robust on a shared machine).  "layer" (JSON ``cost``) = 1 - RTF_on / RTF_off:
+the share of the real-time factor the whole safety layer takes, from the best RTF of each mode over
+``--repeats`` (the modes interleaved); "pair med" = the median over the repeats of each pair's cost (robust to a
+load change between pairs); "layer share" = the layer's own wall time (its control-period work: scan, fields,
+functions, prediction) / the run's wall time.
+
+A third mode, ``control`` (the layer's delay prediction, gyro heading and odometry self-calibration without the
+scanner, its fields and the safety functions), separates the two: "scan+SF" = 1 - RTF_on / RTF_control is what
+the scanner and the safety functions themselves cost (issue 21's target names those), "layer" = 1 - RTF_on /
+RTF_off what the whole layer costs against ``--safety off``.
 
 ``--drops N``: the unplanned-obstacle campaign instead (issue 21 target: an obstacle dropped in front of a
 robot moving at 0.5 m/s stops it with clearance > 0 in every run).  Run k (fleet seed k, the realistic fleet
@@ -144,6 +149,11 @@ def drops_main(runs: int, as_json: bool) -> None:
     )
 
 
+def median_pair(base: list[dict], on: list[dict]) -> float:
+    """The median over the repeats of each pair's cost of ``on`` against ``base`` (1 - RTF_on / RTF_base)."""
+    return round(float(np.median([1.0 - b["rtf"] / a["rtf"] for a, b in zip(base, on)])), 4)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", type=int, nargs="+", default=[3, 16, 64])
@@ -157,26 +167,33 @@ def main() -> None:
         return
     rows = []
     for n in args.robots:
-        runs = {"off": [], "on": []}
-        for _ in range(max(1, args.repeats)):  # off and on interleaved: a load change hits both
-            for mode in ("off", "on"):
+        modes = ("off", "control", "on")
+        runs = {m: [] for m in modes}
+        for _ in range(max(1, args.repeats)):  # the modes interleaved: a load change hits all three
+            for mode in modes:
                 runs[mode].append(measure(n, args.steps, mode))
-        off, on = (max(runs[m], key=lambda r: r["rtf"]) for m in ("off", "on"))
-        cost = 1.0 - on["rtf"] / off["rtf"]
-        pair = sorted(1.0 - b["rtf"] / a["rtf"] for a, b in zip(runs["off"], runs["on"]))
+        off, ctrl, on = (max(runs[m], key=lambda r: r["rtf"]) for m in modes)
+
         rows.append({"robots": n, "rtf_off": round(off["rtf"], 3), "rtf_on": round(on["rtf"], 3),
-                     "cost": round(cost, 4), "median_pair_cost": round(float(np.median(pair)), 4),
+                     "cost": round(1.0 - on["rtf"] / off["rtf"], 4),
+                     "median_pair_cost": median_pair(runs["off"], runs["on"]),
+                     "rtf_control": round(ctrl["rtf"], 3), "functions_cost": round(1.0 - on["rtf"] / ctrl["rtf"], 4),
+                     "median_pair_functions_cost": median_pair(runs["control"], runs["on"]),
                      "layer_share": on["layer_share"], "sim_s": on["sim_s"],
                      "target_cost": TARGET_COST if n >= 64 else None})  # fmt: skip
     if args.json:
         print(json.dumps({"rows": rows}, indent=2))
         return
-    print(f"{'robots':>6} {'RTF off':>8} {'RTF on':>8} {'cost':>7} {'pair med':>8} {'layer share':>11} {'sim s':>7}")
+    print(
+        f"{'robots':>6} {'RTF off':>8} {'RTF ctrl':>8} {'RTF on':>8} {'layer':>7} {'pair med':>8} "
+        f"{'scan+SF':>8} {'pair med':>8} {'layer share':>11} {'sim s':>7}"
+    )
     for r in rows:
-        tgt = f"  (target <= {TARGET_COST:.0%})" if r["target_cost"] else ""
+        tgt = f"  (target: scan+SF <= {TARGET_COST:.0%})" if r["target_cost"] else ""
         print(
-            f"{r['robots']:>6} {r['rtf_off']:>8.2f} {r['rtf_on']:>8.2f} {r['cost']:>7.1%} "
-            f"{r['median_pair_cost']:>8.1%} {r['layer_share']:>11.1%} {r['sim_s']:>7.1f}{tgt}"
+            f"{r['robots']:>6} {r['rtf_off']:>8.2f} {r['rtf_control']:>8.2f} {r['rtf_on']:>8.2f} {r['cost']:>7.1%} "
+            f"{r['median_pair_cost']:>8.1%} {r['functions_cost']:>8.1%} {r['median_pair_functions_cost']:>8.1%} "
+            f"{r['layer_share']:>11.1%} {r['sim_s']:>7.1f}{tgt}"
         )
 
 

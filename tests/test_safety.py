@@ -422,6 +422,32 @@ def test_neighbour_lists_give_the_scans_of_a_fresh_scanner_while_robots_drive():
     assert 2 <= kept.rebuilds < 30
 
 
+def test_control_mode_is_the_layer_without_scanner_and_functions():
+    """``control``: the delay prediction, gyro and calibration without the scanner and the safety functions.  On
+    an empty lane, where no field ever holds anything, it drives exactly as ``on`` (and not as ``off``), with no
+    scan taken and no event."""
+    from tirl_phys.physics.executors import make_executor
+    from tirl_phys.physics.fleet import preset
+    from tirl_phys.physics.safety import attach
+    from tirl_phys.plan import Plan
+
+    sc = Scenario.from_dict(
+        {"name": "lane", "cell_size": 0.5, "grid": ["." * 14], "starts": [[0, 0]], "goals": [[0, 6]]}
+    )
+    plan = Plan(np.array([[[0, c]] for c in range(7)], dtype=np.int64), np.full((6, 1), 4, dtype=np.int64), "lane")
+    fleet = preset("realistic").sample(1, 3)
+    runs, layers = {}, {}
+    for mode in ("on", "control", "off"):
+        ex = make_executor("adg", sc, fleet=fleet)
+        layers[mode] = attach(ex, mode, seed=3)
+        runs[mode] = ex.run(plan=plan)
+    assert layers["off"] is None and layers["control"].report(1.0)["mode"] == "control"
+    assert layers["control"].scanner.scans == 0 and layers["on"].scanner.scans > 100
+    assert layers["on"].functions.events == [] and layers["control"].functions.events == []
+    assert np.array_equal(runs["on"].pose, runs["control"].pose)
+    assert not np.array_equal(runs["off"].pose, runs["control"].pose)
+
+
 def _events():
     return [
         {"time": 1.0, "robot": 0, "kind": "slowdown", "cause": "robot 1"},

@@ -50,7 +50,10 @@ from ..errors import InputError
 from .control import wrap_angle
 from .scanner import Scanner, ScannerSpec
 
-SAFETY_MODES = ("on", "off")
+#: on: the whole layer; off: none (today's executor, bit for bit); control: the layer's control and localisation
+#: alone (delay prediction, gyro heading, odometry self-calibration) without the scanner, its fields and the
+#: safety functions: what the scanner and the safety functions cost is "on" against this (scripts/bench_safety.py)
+SAFETY_MODES = ("on", "off", "control")
 
 #: why a robot's drive is limited, in priority order (the first that applies names it)
 CAUSES = ("stuck", "navigation_fault", "following_error", "wheel_slip", "protective_stop", "creep", "warning")
@@ -394,13 +397,15 @@ class SafetyLayer:
     executor (adding the unplanned obstacles to its scene first).
     """
 
-    def __init__(self, executor, spec: SafetySpec | None = None, drops=(), seed: int = 0, enabled: bool = True):
+    def __init__(self, executor, spec: SafetySpec | None = None, drops=(), seed: int = 0, enabled: bool = True,
+                 functions: bool = True):  # fmt: skip
         from .obstacles import ObstacleDropper, add_obstacles  # lazy: obstacles imports this module's siblings
 
         ex = executor
         self.spec = spec or SafetySpec()
         self.ex = ex
         self.enabled = bool(enabled)  # False: only the unplanned obstacles (``--safety off`` with obstacles)
+        self.functions_on = bool(functions)  # False: no scanner, fields or safety functions (mode "control")
         if drops:
             scene = add_obstacles(ex.scene, drops)
             ex.scene, ex.model, ex.data = scene, scene.model, scene.data
@@ -474,6 +479,10 @@ class SafetyLayer:
             mujoco.mj_kinematics(ex.model, d)  # the scanner sees it now (mj_step recomputes it anyway)
         if not self.enabled:
             return sensed
+        if not self.functions_on:  # mode "control": the delay prediction only (the drive is never limited)
+            pose = self._predict(sensed)
+            self.scan_wall += _time.perf_counter() - t0
+            return pose
         wheel_vel = d.qvel[ex._wheel_vadr]  # [N, 2] rad/s (the encoders' rates)
         v_meas = 0.5 * agv.wheel_radius * (wheel_vel[:, 0] + wheel_vel[:, 1])
         w_meas = agv.wheel_radius * (wheel_vel[:, 1] - wheel_vel[:, 0]) / agv.track
@@ -643,7 +652,7 @@ class SafetyLayer:
     def report(self, end_time: float) -> dict:
         events = sorted(self.functions.events + (self.dropper.events if self.dropper else []), key=lambda e: e["time"])
         return {
-            "mode": "on" if self.enabled else "off",
+            "mode": ("on" if self.functions_on else "control") if self.enabled else "off",
             "spec": self.spec.to_dict(),
             "nominal_lag_periods": [int(v) for v in self.lag],
             "summary": summarise(events, end_time),
@@ -717,18 +726,19 @@ def default_mode(executor: str) -> str:
 
 
 def attach(executor, mode: str = "on", spec: SafetySpec | None = None, drops=(), seed: int = 0):
-    """Give ``executor`` its safety layer (``mode`` on) or none (off: today's executor, bit for bit); returns it."""
+    """Give ``executor`` its safety layer (``mode`` on), its control part alone (``control``: see SAFETY_MODES) or none
+    (off: today's executor, bit for bit); returns it."""
     if mode not in SAFETY_MODES:
         raise InputError(f"--safety must be one of {', '.join(SAFETY_MODES)}, got {mode!r}")
     if mode == "off" and not drops:
         executor.safety = None
         return None
-    if mode == "on" and getattr(executor, "kind", "") != "adg":
+    if mode != "off" and getattr(executor, "kind", "") != "adg":
         raise InputError(
-            f"--safety on needs --executor adg (the {getattr(executor, 'kind', '?')} executor cannot delay one robot "
-            "while the others go on); use --safety off"
+            f"--safety {mode} needs --executor adg (the {getattr(executor, 'kind', '?')} executor cannot delay one "
+            "robot while the others go on); use --safety off"
         )
-    executor.safety = SafetyLayer(executor, spec, drops, seed, enabled=mode == "on")
+    executor.safety = SafetyLayer(executor, spec, drops, seed, enabled=mode != "off", functions=mode == "on")
     return executor.safety
 
 
