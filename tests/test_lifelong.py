@@ -313,6 +313,16 @@ def test_cli_lifelong_physics(tmp_path, capsys):
     for key in ("tasks_per_hour", "grid_tasks_per_hour", "verdict"):
         assert key in rep
     assert (out / "audit.json").is_file()
+    assert rep["sim_dt"] == 0.005
+
+
+def test_cli_lifelong_physics_at_a_coarser_timestep(tmp_path, capsys):
+    out = tmp_path / "phys"
+    rc, _, _ = run_cli(capsys, "lifelong", "warehouse-lifelong:11:3:0", "--solver", "pibt", "--steps", 12, "--physics",
+                       "--fleet", "realistic", "--sim-dt", 0.01, "--out", out)  # fmt: skip
+    rep = json.loads((out / "report.json").read_text())
+    assert rc == 0 and rep["verdict"] == "CLEAN" and rep["sim_dt"] == 0.01
+    assert json.loads((out / "trace.json").read_text())["sim_dt"] == 0.01
 
 
 def test_bench_lifelong_smoke(tmp_path):

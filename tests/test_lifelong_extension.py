@@ -104,7 +104,9 @@ def test_physical_run_stops_extending_at_the_simulated_time(tmp_path):
 @pytest.mark.parametrize(
     "extra,message",
     [
-        (["--commit-horizon", "3"], "--commit-horizon and --extend need --physics"),
+        (["--commit-horizon", "3"], "--commit-horizon, --extend and --sim-dt need --physics"),
+        (["--sim-dt", "0.01"], "--commit-horizon, --extend and --sim-dt need --physics"),
+        (["--physics", "--steps", "4", "--sim-dt", "0.003"], "must be a whole multiple of it"),
         (["--physics", "--commit-horizon", "0"], "must be >= 1"),
         (["--physics", "--extend", "-1"], "must be >= 1"),
     ],

@@ -64,6 +64,14 @@ def add_arguments(p) -> None:
     )
     p.add_argument("--extend", type=int, default=None, help="with --physics: grid steps per extension (default 10)")
     p.add_argument("--physics", action="store_true", help="execute the plan on MuJoCo AGVs and audit the run")
+    p.add_argument(
+        "--sim-dt",
+        type=float,
+        default=None,
+        metavar="S",
+        help="with --physics: physics timestep in s (default 0.005; 0.01 runs about twice as fast, at a larger "
+        "tracking error: the audit reports it)",
+    )
     p.add_argument("--fleet", default="ideal", metavar="PRESET|FILE", help="fleet model (default ideal)")
     p.add_argument("--fleet-seed", type=int, default=0, help="seed of the fleet's per-robot draws (default 0)")
     p.add_argument("--executor", default="adg", help="physics executor (adg)")
@@ -123,10 +131,11 @@ def run(args) -> int:
             video=args.video,
             rerun=args.rerun,
             thresholds=Thresholds.load(args.thresholds),
+            sim_dt=args.sim_dt,
         )
     else:
-        if args.commit_horizon is not None or args.extend is not None:
-            raise InputError("--commit-horizon and --extend need --physics")
+        if args.commit_horizon is not None or args.extend is not None or args.sim_dt is not None:
+            raise InputError("--commit-horizon, --extend and --sim-dt need --physics")
         result = run_lifelong(problem, solver, steps, progress=True, desc=f"{problem.name}")
     rep = write_report(out, result, physical)
     line = (

@@ -155,10 +155,12 @@ def run_physical(
     rerun: bool = False,
     thresholds=None,
     progress: bool = True,
+    sim_dt: float | None = None,
 ) -> tuple[LifelongRun, dict]:
     """Drive the lifelong plan on AGVs while the planner extends it, audit the run -> (the grid run, the physics
     fields of report.json).  The planner stops after ``steps`` grid steps, or once ``sim_seconds`` of simulated
-    time have passed (the robots then finish what is committed)."""
+    time have passed (the robots then finish what is committed).  ``sim_dt`` (s): the physics timestep instead of
+    the default 5 ms (0.01: about twice the speed; the audit's tracking error and clearances say what it costs)."""
     if executor != "adg":
         raise InputError(f"--executor {executor}: lifelong physics runs use adg")
     if commit < 1 or extend < 1:
@@ -169,7 +171,13 @@ def run_physical(
     first = session.advance(min(commit + extend, steps or (1 << 30)))
     start = np.concatenate([p.starts[None].astype(np.int64), first])  # [T0+1, N, 2]
     sc0 = Scenario(p.obstacles, p.starts, p.starts, p.cell_size, p.name, source=p.source)
-    ex = ExtendingAdgExecutor(sc0, None, None, fleet)
+    config = None
+    if sim_dt is not None:
+        control = ExecutorConfig().control_dt
+        if not (sim_dt > 0 and abs(control / sim_dt - round(control / sim_dt)) < 1e-9):
+            raise InputError(f"--sim-dt {sim_dt:g}: the control period {control:g} s must be a whole multiple of it")
+        config = ExecutorConfig(sim_dt=sim_dt)
+    ex = ExtendingAdgExecutor(sc0, config, None, fleet)
     planning = {"cpu_s": 0.0}
 
     def extender(k: int) -> np.ndarray | None:
@@ -249,6 +257,7 @@ def run_physical(
         "physics_cpu_s": round(cpu, 3),
         "planning_cpu_s": round(planning["cpu_s"], 3),
         "commit_horizon": int(commit),
+        "sim_dt": float(ex.config.sim_dt),
         "extend_steps": int(extend),
         "extensions": ext["extensions"],
         "starved_robot_s": ext["starved_robot_s"],
