@@ -96,8 +96,9 @@ class ExtendingGraphRun(GraphRun):
 
     def lowest_step(self) -> int:
         """The plan step of the lowest robot's next move (a robot with no move left counts as the plan's end)."""
-        T, moves, nxt = self.length, self.moves, self.nxt
-        return min((moves[i][nxt[i]].step if nxt[i] < len(moves[i]) else T) for i in range(self.N))
+        nxt, n = self.nxt, self.n_moves
+        steps = self.step_of[np.arange(self.N), np.minimum(nxt, n)]  # [N] (the sentinel column past the last move)
+        return int(np.where(nxt < n, steps, self.length).min(initial=self.length))
 
     def _plan_step(self) -> None:
         super()._plan_step()
