@@ -33,7 +33,9 @@ def broker():
         yield b.address
 
 
-def wait_for(pred, timeout=20.0, every=0.02):
+def wait_for(pred, timeout=60.0, every=0.02):
+    # a generous limit: the conditions are exact, the time only bounds a hang (CI runs two test workers and the
+    # broker on two cores, where a twin's first state has once taken longer than 20 s)
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         got = pred()
