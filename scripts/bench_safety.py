@@ -173,7 +173,6 @@ def main() -> None:
             for mode in modes:
                 runs[mode].append(measure(n, args.steps, mode))
         off, ctrl, on = (max(runs[m], key=lambda r: r["rtf"]) for m in modes)
-
         rows.append({"robots": n, "rtf_off": round(off["rtf"], 3), "rtf_on": round(on["rtf"], 3),
                      "cost": round(1.0 - on["rtf"] / off["rtf"], 4),
                      "median_pair_cost": median_pair(runs["off"], runs["on"]),

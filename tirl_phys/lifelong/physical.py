@@ -173,10 +173,10 @@ def run_physical(
     sc0 = Scenario(p.obstacles, p.starts, p.starts, p.cell_size, p.name, source=p.source)
     config = None
     if sim_dt is not None:
-        control = ExecutorConfig().control_dt
-        if not (sim_dt > 0 and abs(control / sim_dt - round(control / sim_dt)) < 1e-9):
-            raise InputError(f"--sim-dt {sim_dt:g}: the control period {control:g} s must be a whole multiple of it")
-        config = ExecutorConfig(sim_dt=sim_dt)
+        try:
+            config = ExecutorConfig(sim_dt=sim_dt)  # (it checks the timestep against the control period)
+        except InputError as exc:
+            raise InputError(f"--sim-dt {sim_dt:g}: {exc}") from None
     ex = ExtendingAdgExecutor(sc0, config, None, fleet)
     planning = {"cpu_s": 0.0}
 

@@ -77,8 +77,8 @@ _BOX, _CYL, _SPHERE = (
     int(mujoco.mjtGeom.mjGEOM_SPHERE),
 )
 METHODS = ("batched", "mujoco")
-#: the neighbour lists' skin (m): a list holds the static geoms within a robot's reach plus this when it was made,
-#: and is made again once the robot has moved (or its reach grown) by more than that
+#: the neighbour lists' skin (m): a list holds the geoms within a robot's reach plus this when it was made, and is
+#: made again once the robot and the moving geoms have moved (or its reach has grown) by more than that
 _SKIN = 0.5
 
 
@@ -125,15 +125,13 @@ class Scanner:
         body = m.geom_bodyid[self._geoms]
         # geoms welded to the world (shelves, walls) never move: their poses are read once per run
         self._moving = (m.body_weldid[body] != 0) | (m.body_mocapid[body] >= 0)  # robots, mocap obstacles
-        self._pose_cache = None
-        self._nlist = None  # the static geoms' neighbour lists (_neighbours)
+        self._pose_cache = None  # (its rebuild also drops the neighbour lists, which index the live geoms)
         self._sectors = None
         # the mj_multiRay reference sees the same geoms: solid ones in group 0-5 (all), minus non-solid by group
         self._groups = None
 
     def reset(self) -> None:
         self._pose_cache = None
-        self._nlist = None
         self.rebuilds = 0  # neighbour-list builds (batched caster)
         self.ranges[:] = np.inf
         self._hit_geom[:] = -1
@@ -233,8 +231,7 @@ class Scanner:
             # what does not change during a run, gathered once
             self._live_static = (G, mv, G[mv], self._rbound[live], self._size[live], self._owner[live],
                                  self._type[live])  # fmt: skip
-            self._mv_live = mv
-            self._nlist = None
+            self._nlist = None  # the neighbour lists (_neighbours) index the live geoms: made again
         G, mv, G_mv, rbound, size, owner, typ = self._live_static
         gpos, gmat = self._pose_cache  # [G, 3], [G, 3, 3] (columns: the geom's axes in the world)
         gpos[mv] = data.geom_xpos[G_mv]
@@ -331,7 +328,7 @@ class Scanner:
         scanning robot's displacement since it was made, plus the farthest any moving geom has moved, plus its
         reach exceed the radius it was made for (then no geom within its reach can be missing)."""
         nl = self._nlist
-        mv = self._mv_live
+        mv = self._live_static[1]  # the moving live geoms
         if nl is not None:
             ptr, nb, origin, radius, mv_origin = nl
             moved = np.hypot(pose[act, 0] - origin[act, 0], pose[act, 1] - origin[act, 1])  # [A]
