@@ -106,6 +106,7 @@ def test_physical_run_stops_extending_at_the_simulated_time(tmp_path):
     [
         (["--commit-horizon", "3"], "--commit-horizon, --extend and --sim-dt need --physics"),
         (["--sim-dt", "0.01"], "--commit-horizon, --extend and --sim-dt need --physics"),
+        (["--sleep"], "--sleep needs --physics"),
         (
             ["--physics", "--steps", "4", "--sim-dt", "0.003"],
             "--sim-dt 0.003: control_dt 0.01 s is not a whole multiple",

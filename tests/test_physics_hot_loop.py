@@ -94,3 +94,36 @@ def test_the_fused_wheel_command_is_the_two_step_one():
     assert np.array_equal(wheel_command(pose, ref, vel, g, 0.04, 0.16, 25.0), two)
     cs = (np.cos(pose[:, 2]), np.sin(pose[:, 2]))
     assert np.array_equal(wheel_command(pose, ref, vel, g, 0.04, 0.16, 25.0, cs), two)
+
+
+def test_adg_gate_skip_gives_the_same_run(monkeypatch):
+    # five robots in a row down a corridor: each one waits at its gate on the one ahead for most of the run
+    from tirl_phys.experts import solve
+    from tirl_phys.scenario import parse_grid
+
+    sc = Scenario(parse_grid(["............", "#.##.##.##.#"]), [[0, c] for c in range(5)],
+                  [[0, c] for c in range(6, 11)], 0.5, "queue")  # fmt: skip
+    plan = solve(sc, "lacam")
+    calls = {"n": 0}
+    dep_met = adg_module.GraphRun._dep_met
+
+    def counted(run, i, k):
+        calls["n"] += 1
+        return dep_met(run, i, k)
+
+    monkeypatch.setattr(adg_module.GraphRun, "_dep_met", counted)
+    fast = make_executor("adg", sc, fleet=preset("realistic").sample(5, 1)).run_plan(plan)
+    fast_calls, calls["n"] = calls["n"], 0
+
+    # without the skip: every gate's dependency test runs every period
+    on_gate = adg_module.GraphRun._on_gate
+
+    def untouched(run, i, now, est):
+        run.blocked[i] = None
+        return on_gate(run, i, now, est)
+
+    monkeypatch.setattr(adg_module.GraphRun, "_on_gate", untouched)
+    plain = make_executor("adg", sc, fleet=preset("realistic").sample(5, 1)).run_plan(plan)
+    _same(fast, plain)
+    assert fast.info["adg"] == plain.info["adg"]
+    assert fast_calls < calls["n"] / 2  # the skip did the work: most gate tests were not run again

@@ -125,7 +125,8 @@ def test_scene_resolves_ids_and_places_robots_on_start_cells(small_scene):
         # every geom of the robot maps back to it; the painted deck carries the palette colour
         for g in _geom_ids(m, f"agv{i}/"):
             assert scene.geom_robot[g] == i
-        np.testing.assert_allclose(m.geom_rgba[m.geom(f"agv{i}/deck").id], ROBOT_COLORS[i])
+        rm = scene.render_model()
+        np.testing.assert_allclose(rm.geom_rgba[rm.geom(f"agv{i}/deck").id], ROBOT_COLORS[i])
     assert (scene.geom_robot[_geom_ids(m, consts.OBSTACLE_PREFIX)] == -1).all()
 
 
@@ -165,7 +166,9 @@ def test_wall_contacts_are_named_by_the_cell_outside_the_map(small_scene):
 
 def test_grid_lines_lie_on_cell_borders_and_goal_markers_do_not_collide(small_scene):
     sc, scene = small_scene
-    m, d = scene.model, scene.data
+    m = scene.render_model()  # decorations live in the full scene only
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
     H, W = sc.shape
     c = sc.cell_size
     lines = _geom_ids(m, consts.GRID_LINE_PREFIX)
@@ -186,7 +189,7 @@ def test_grid_lines_lie_on_cell_borders_and_goal_markers_do_not_collide(small_sc
 
 def test_visual_and_collision_geoms_are_separated(small_scene):
     _, scene = small_scene
-    m = scene.model
+    m = scene.render_model()
     for g in _geom_ids(m, "agv0/"):
         if m.geom_group[g] == consts.GROUP_VISUAL:
             assert m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0
@@ -212,7 +215,7 @@ def test_any_timestep_attaches_without_option_conflicts():
 def test_scene_xml_reloads_to_the_same_model(small_scene):
     _, scene = small_scene
     m2 = mujoco.MjModel.from_xml_string(scene.xml)
-    m = scene.model
+    m = scene.render_model()  # the xml is the full scene (what a saved run re-renders)
     assert (m2.nq, m2.nv, m2.nu, m2.ngeom, m2.nbody) == (m.nq, m.nv, m.nu, m.ngeom, m.nbody)
     np.testing.assert_allclose(m2.qpos0, m.qpos0)
     np.testing.assert_allclose(m2.geom_size, m.geom_size)
@@ -250,3 +253,27 @@ def test_every_generated_scene_steps_one_second_of_random_wheel_commands_without
     # nobody fell over or sank: bases stay upright on the floor
     z = d.qpos[scene.qpos_adr + 2]
     assert np.all(np.abs(z) < 0.01)
+
+
+def test_the_physics_model_is_the_full_scene_without_what_never_collides(small_scene):
+    _, scene = small_scene
+    m, full = scene.model, scene.render_model()
+    never = (m.geom_contype == 0) & (m.geom_conaffinity == 0)
+    assert not never.any() and ((full.geom_contype == 0) & (full.geom_conaffinity == 0)).sum() > 0
+    # the same bodies, joints and actuators in the same order: a qpos of one is a qpos of the other
+    for obj, n in ((mujoco.mjtObj.mjOBJ_BODY, "nbody"), (mujoco.mjtObj.mjOBJ_JOINT, "njnt"),
+                   (mujoco.mjtObj.mjOBJ_ACTUATOR, "nu")):  # fmt: skip
+        assert getattr(m, n) == getattr(full, n)
+        assert [mujoco.mj_id2name(m, obj, k) for k in range(getattr(m, n))] == [
+            mujoco.mj_id2name(full, obj, k) for k in range(getattr(full, n))
+        ]
+    for f in ("body_mass", "body_inertia", "body_parentid", "jnt_qposadr", "dof_armature", "body_mocapid"):
+        assert np.array_equal(getattr(m, f), getattr(full, f)), f
+    # and the same physics, bit for bit: both step the same commands to the same states
+    da, db = mujoco.MjData(m), mujoco.MjData(full)
+    for model, d in ((m, da), (full, db)):
+        d.ctrl[scene.act_left], d.ctrl[scene.act_right] = [4.0, -3.0, 2.0], [5.0, 3.0, 2.0]
+        mujoco.mj_step(model, d, 400)
+    assert np.array_equal(da.qpos, db.qpos) and np.array_equal(da.qvel, db.qvel)
+    # the trace's model.xml is the full scene
+    assert "gridline/" in scene.xml and "agv0/deck" in scene.xml

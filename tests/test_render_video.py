@@ -88,7 +88,7 @@ def test_camera_frames_the_whole_layout(scene):
     H, W = sc.shape
     c = sc.cell_size
     cam = overview_camera(sc.shape, c, 640 / 480, float(scene.model.vis.global_.fovy))
-    renderer = mujoco.Renderer(scene.model, 480, 640)
+    renderer = mujoco.Renderer(scene.render_model(), 480, 640)
     try:
         renderer.update_scene(scene.data, camera=cam)
         gl_cam = renderer.scene.camera[0]  # the OpenGL camera MuJoCo derived from ours
@@ -110,7 +110,7 @@ def test_camera_frames_the_whole_layout(scene):
 def test_video_decodes_to_the_expected_frame_count(scene, tmp_path):
     trace = straight_trace(scene, seconds=2.0, rate=50)
     out = tmp_path / "out" / "video.mp4"
-    info = render_video(scene.model, trace, out, width=320, height=240, fps=15, progress=False)
+    info = render_video(scene.render_model(), trace, out, width=320, height=240, fps=15, progress=False)
     assert info.frames == 31 and info.fps == 15 and info.seconds == pytest.approx(31 / 15)
     frames = decoded_frames(out)
     assert len(frames) == info.frames
@@ -121,7 +121,7 @@ def test_video_decodes_to_the_expected_frame_count(scene, tmp_path):
 
 
 def test_default_rate_is_real_time_and_settings_are_restored(scene, tmp_path):
-    model = scene.model
+    model = scene.render_model()
     before = (model.vis.quality.offsamples, model.vis.quality.shadowsize, model.vis.global_.offwidth)
     sizes = model.geom_size.copy()
     trace = straight_trace(scene, seconds=1.0, rate=20)  # recorded at 20 Hz: played at 20 fps
@@ -135,8 +135,8 @@ def test_default_rate_is_real_time_and_settings_are_restored(scene, tmp_path):
 
 def test_trails_and_caption_are_drawn(scene, tmp_path):
     trace = straight_trace(scene, seconds=1.0, rate=10)
-    render_video(scene.model, trace, tmp_path / "a.mp4", 320, 240, fps=10, progress=False)
-    render_video(scene.model, trace, tmp_path / "b.mp4", 320, 240, fps=10, trails=False, progress=False)
+    render_video(scene.render_model(), trace, tmp_path / "a.mp4", 320, 240, fps=10, progress=False)
+    render_video(scene.render_model(), trace, tmp_path / "b.mp4", 320, 240, fps=10, trails=False, progress=False)
     with_trails, without = decoded_frames(tmp_path / "a.mp4"), decoded_frames(tmp_path / "b.mp4")
     # the first frame has no trail yet; the last differs where the trails lie
     assert np.abs(with_trails[0].astype(int) - without[0]).max() < 40
@@ -154,7 +154,7 @@ def test_missing_gl_is_a_clean_error(scene, tmp_path, monkeypatch):
     monkeypatch.setattr(gl, "_osmesa_works", lambda: False)
     trace = straight_trace(scene, seconds=1.0, rate=10)
     with pytest.raises(InputError, match="libegl1.*libosmesa6"):
-        render_video(scene.model, trace, tmp_path / "v.mp4", progress=False)
+        render_video(scene.render_model(), trace, tmp_path / "v.mp4", progress=False)
     assert not (tmp_path / "v.mp4").exists()
 
 
@@ -162,7 +162,7 @@ def test_trace_from_another_model_is_refused(scene, tmp_path):
     other = build_scene(Scenario(np.zeros((3, 3), bool), [[0, 0]], [[2, 2]], 0.5, "one"))
     trace = straight_trace(scene, seconds=1.0, rate=10)
     with pytest.raises(ValueError, match="nq"):
-        render_video(other.model, trace, tmp_path / "v.mp4", progress=False)
+        render_video(other.render_model(), trace, tmp_path / "v.mp4", progress=False)
 
 
 def test_trail_simplification_keeps_bends_and_drops_straight_runs():
@@ -197,11 +197,11 @@ def test_gl_context_failure_is_a_clean_error(scene, tmp_path, monkeypatch):
 
     monkeypatch.setattr(mujoco, "Renderer", broken)
     trace = straight_trace(scene, seconds=1.0, rate=10)
-    before = scene.model.geom_size.copy()
+    before = scene.render_model().geom_size.copy()
     with pytest.raises(InputError, match="gladLoadGL error.*import tirl_phys.physics before mujoco"):
-        render_video(scene.model, trace, tmp_path / "v.mp4", progress=False)
+        render_video(scene.render_model(), trace, tmp_path / "v.mp4", progress=False)
     assert not (tmp_path / "v.mp4").exists()
-    assert np.array_equal(scene.model.geom_size, before)
+    assert np.array_equal(scene.render_model().geom_size, before)
 
 
 def _ffmpeg_children() -> list[int]:
@@ -242,7 +242,7 @@ def test_interrupted_render_kills_ffmpeg_and_leaves_no_file(scene, tmp_path, mon
     (out.parent / "keep.txt").write_text("an earlier result")
     trace = straight_trace(scene, seconds=2.0, rate=50)
     with pytest.raises(KeyboardInterrupt) as interrupted:
-        render_video(scene.model, trace, out, width=320, height=240, fps=15, progress=False)
+        render_video(scene.render_model(), trace, out, width=320, height=240, fps=15, progress=False)
     # the traceback (held here, as a user's debugger or a crash handler would) keeps render_video's frames
     # alive: ffmpeg must be gone already, not waiting for a garbage collector to close its pipe
     assert interrupted.traceback and calls["n"] == 10

@@ -72,6 +72,12 @@ def add_arguments(p) -> None:
         help="with --physics: physics timestep in s (default 0.005; 0.01 runs about twice as fast, at a larger "
         "tracking error: the audit reports it)",
     )
+    p.add_argument(
+        "--sleep",
+        action="store_true",
+        help="with --physics: robots holding still in position park (zero drive commands) and sleep in MuJoCo, "
+        "which skips them until they move again",
+    )
     p.add_argument("--fleet", default="ideal", metavar="PRESET|FILE", help="fleet model (default ideal)")
     p.add_argument("--fleet-seed", type=int, default=0, help="seed of the fleet's per-robot draws (default 0)")
     p.add_argument("--executor", default="adg", help="physics executor (adg)")
@@ -132,10 +138,13 @@ def run(args) -> int:
             rerun=args.rerun,
             thresholds=Thresholds.load(args.thresholds),
             sim_dt=args.sim_dt,
+            sleep=args.sleep,
         )
     else:
         if args.commit_horizon is not None or args.extend is not None or args.sim_dt is not None:
             raise InputError("--commit-horizon, --extend and --sim-dt need --physics")
+        if args.sleep:
+            raise InputError("--sleep needs --physics")
         result = run_lifelong(problem, solver, steps, progress=True, desc=f"{problem.name}")
     rep = write_report(out, result, physical)
     line = (

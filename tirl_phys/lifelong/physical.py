@@ -156,6 +156,7 @@ def run_physical(
     thresholds=None,
     progress: bool = True,
     sim_dt: float | None = None,
+    sleep: bool = False,
 ) -> tuple[LifelongRun, dict]:
     """Drive the lifelong plan on AGVs while the planner extends it, audit the run -> (the grid run, the physics
     fields of report.json).  The planner stops after ``steps`` grid steps, or once ``sim_seconds`` of simulated
@@ -172,9 +173,9 @@ def run_physical(
     start = np.concatenate([p.starts[None].astype(np.int64), first])  # [T0+1, N, 2]
     sc0 = Scenario(p.obstacles, p.starts, p.starts, p.cell_size, p.name, source=p.source)
     config = None
-    if sim_dt is not None:
-        try:
-            config = ExecutorConfig(sim_dt=sim_dt)  # (it checks the timestep against the control period)
+    if sim_dt is not None or sleep:
+        try:  # (ExecutorConfig checks the timestep against the control period)
+            config = ExecutorConfig(**({} if sim_dt is None else {"sim_dt": sim_dt}), sleep=sleep)
         except InputError as exc:
             raise InputError(f"--sim-dt {sim_dt:g}: {exc}") from None
     ex = ExtendingAdgExecutor(sc0, config, None, fleet)
@@ -234,7 +235,7 @@ def run_physical(
                 }
             )
         render_video(
-            ex.model,
+            ex.scene.render_model(),  # the full scene: the physics model has no visual geoms
             ex.video_view(trace),
             out / VIDEO,
             speed=video_speed(trace.duration),
@@ -258,6 +259,7 @@ def run_physical(
         "planning_cpu_s": round(planning["cpu_s"], 3),
         "commit_horizon": int(commit),
         "sim_dt": float(ex.config.sim_dt),
+        "sleep": bool(ex.config.sleep),
         "extend_steps": int(extend),
         "extensions": ext["extensions"],
         "starved_robot_s": ext["starved_robot_s"],

@@ -139,8 +139,25 @@ def add_obstacles(scene, drops) -> object:
     ``rects`` each: their cell)."""
     if not drops:
         return scene
-    spec = scene.spec.copy()  # the scene's own spec stays as it was
-    c = scene.scenario.cell_size
+    spec = _add_drops(scene.spec.copy(), drops, scene.scenario.cell_size)  # the scene's own spec stays as it was
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    old = scene.model.ngeom
+    extra = model.ngeom - old
+    geom_robot = np.concatenate([scene.geom_robot, np.full(extra, -1, dtype=np.int64)])
+    geom_rect = np.concatenate([scene.geom_rect, np.full(extra, -1, dtype=np.int64)])
+    rects = np.asarray(scene.rects)
+    for k in range(len(drops)):
+        geom_rect[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{PREFIX}{k}")] = len(rects) + k
+    cells = np.array([[d.cell[0], d.cell[0], d.cell[1], d.cell[1]] for d in drops], dtype=np.int64)
+    full = lambda: _add_drops(scene.render_spec().copy(), drops, scene.scenario.cell_size)  # noqa: E731
+    return dataclasses.replace(scene, spec=spec, model=model, data=data, geom_robot=geom_robot, geom_rect=geom_rect,
+                               rects=np.concatenate([rects, cells]), full_spec=full, _render={})  # fmt: skip
+
+
+def _add_drops(spec, drops, c: float):
+    """``spec`` with one parked mocap body per drop (appended to the world body, in drop order) -> ``spec``."""
     for k, d in enumerate(drops):
         body = spec.worldbody.add_body(name=f"{PREFIX}{k}_{d.kind}", mocap=True, pos=[PARK - 2 * k, PARK, 0.0])
         if d.kind == "pallet":
@@ -153,19 +170,7 @@ def add_obstacles(scene, drops) -> object:
                           size=[PERSON_RADIUS * c, PERSON_HEIGHT / 2, 0], pos=[0, 0, PERSON_HEIGHT / 2],
                           rgba=[0.95, 0.75, 0.1, 1.0], contype=0, conaffinity=consts.BODY_BIT,
                           group=consts.GROUP_SCENE)  # fmt: skip
-    model = spec.compile()
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    old = scene.model.ngeom
-    extra = model.ngeom - old
-    geom_robot = np.concatenate([scene.geom_robot, np.full(extra, -1, dtype=np.int64)])
-    geom_rect = np.concatenate([scene.geom_rect, np.full(extra, -1, dtype=np.int64)])
-    rects = np.asarray(scene.rects)
-    for k in range(len(drops)):
-        geom_rect[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{PREFIX}{k}")] = len(rects) + k
-    cells = np.array([[d.cell[0], d.cell[0], d.cell[1], d.cell[1]] for d in drops], dtype=np.int64)
-    return dataclasses.replace(scene, spec=spec, model=model, data=data, geom_robot=geom_robot, geom_rect=geom_rect,
-                               rects=np.concatenate([rects, cells]))  # fmt: skip
+    return spec
 
 
 class ObstacleDropper:

@@ -179,7 +179,7 @@ def finish_run(
         width, height = size
         t, c = time.perf_counter(), time.process_time()
         rendered = render_video(
-            executor.model,
+            executor.scene.render_model(),  # the full scene: the physics model has no visual geoms
             executor.video_view(trace) if video_trace is None else video_trace,
             out / VIDEO,
             width=width,

@@ -9,6 +9,13 @@ disc per robot in its colour; N AGVs instanced from ``assets/agv/agv.xml`` with 
 placed on their start cells facing +x (yaw 0).  All ids the executor and audit need are resolved once here,
 so the control loop never looks up a name.
 
+Two models of one scene: ``Scene.model`` (what MuJoCo steps) holds only what collides or has mass: the floor,
+obstacles and the robots' collision geoms; the full scene (robot visuals, grid lines, goal discs) is built on
+demand as ``Scene.render_spec()`` for ``xml`` (the trace's model.xml) and ``render_model()`` (videos).  Both have
+the same bodies and joints in the same order, so a qpos of one is a qpos of the other; geoms that never collide
+cost ``mj_step`` their kinematics every step (measured on a 64-robot 33x33 warehouse: 0.81 -> 0.67 ms a physics
+step without them, the same trajectories bit for bit).
+
 Contacts are what is physical: wheels and casters with the floor (casters frictionless: condim 1 with
 priority), chassis boxes with chassis boxes and with obstacle boxes; nothing else is paired (contype /
 conaffinity bits in :mod:`.consts`).  Constraint islands stay on (``mjDSBL_ISLAND`` is never set: every
@@ -18,7 +25,8 @@ robot is its own island unless it touches another).  Build time is linear in the
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -96,14 +104,29 @@ class Scene:
     geom_rect: np.ndarray
     rects: np.ndarray
     floor_geom: int
+    #: builds the full scene's spec (``spec`` plus what never collides: robot visuals, grid lines, goal discs)
+    full_spec: Callable[[], mujoco.MjSpec] | None = None
+    _render: dict = field(default_factory=dict, repr=False)
 
     @property
     def num_robots(self) -> int:
         return len(self.robot_names)
 
+    def render_spec(self) -> mujoco.MjSpec:
+        """The full scene (built once, on first use); ``spec`` itself when the scene has no separate one."""
+        if "spec" not in self._render:
+            self._render["spec"] = self.spec if self.full_spec is None else self.full_spec()
+        return self._render["spec"]
+
+    def render_model(self) -> mujoco.MjModel:
+        """The full scene compiled (videos): the physics model's bodies and joints, with the visual geoms."""
+        if "model" not in self._render:
+            self._render["model"] = self.render_spec().compile()
+        return self._render["model"]
+
     @property
     def xml(self) -> str:
-        return self.spec.to_xml()
+        return self.render_spec().to_xml()
 
     def robot_body_name(self, i: int) -> str:
         """Audit name of robot i's body: 'agv3/base'."""
@@ -191,7 +214,7 @@ def _place_robots(spec: mujoco.MjSpec, robot: mujoco.MjSpec, starts_xy: np.ndarr
     n = len(starts_xy)
     if n == 0:
         return
-    coloured = set(consts.COLOURED_GEOMS)
+    coloured = set(consts.COLOURED_GEOMS) & {g.name for g in robot.geoms}  # (a physics template has no visuals)
     if not _simple_template(robot):  # sensors, tendons, ...: name references the renaming does not follow
         for i, (x, y) in enumerate(starts_xy):
             prefix = consts.ROBOT_PREFIX.format(i)
@@ -260,13 +283,13 @@ def _add_floor_light_camera(world, H: int, W: int, c: float) -> None:
     world.add_camera(name="overview", pos=[W * c / 2, H * c / 2, cam_h], fovy=fovy)
 
 
-def _add_grid_lines(deco, H: int, W: int, c: float) -> None:
+def _add_grid_lines(body, H: int, W: int, c: float) -> None:
     """Grid lines on the cell borders (visual; thin boxes 1 mm above the floor)."""
     line_h = 0.001
     for k in range(H + 1):
         y = k * c
         _box(
-            deco,
+            body,
             f"{consts.GRID_LINE_PREFIX}h{k}",
             (W * c / 2, y),
             (W * c / 2, LINE_WIDTH / 2),
@@ -279,7 +302,7 @@ def _add_grid_lines(deco, H: int, W: int, c: float) -> None:
     for k in range(W + 1):
         x = k * c
         _box(
-            deco,
+            body,
             f"{consts.GRID_LINE_PREFIX}v{k}",
             (x, H * c / 2),
             (LINE_WIDTH / 2, H * c / 2),
@@ -326,13 +349,13 @@ def _add_obstacles(world, scenario: Scenario) -> tuple[np.ndarray, list]:
     return all_rects, rect_geoms
 
 
-def _add_goal_markers(deco, scenario: Scenario) -> None:
+def _add_goal_markers(body, scenario: Scenario) -> None:
     """Goal markers: flat discs in the robot's colour, never in contact."""
     goals_xy = cell_to_world(scenario.goals, scenario.shape, scenario.cell_size)
     for i, (x, y) in enumerate(goals_xy):
         rgba = robot_color(i).copy()
         rgba[3] = 0.55
-        deco.add_geom(
+        body.add_geom(
             name=f"{consts.GOAL_PREFIX}{i}",
             type=mujoco.mjtGeom.mjGEOM_CYLINDER,
             pos=[float(x), float(y), 0.002],
@@ -342,6 +365,17 @@ def _add_goal_markers(deco, scenario: Scenario) -> None:
             conaffinity=0,
             group=consts.GROUP_MARKERS,
         )
+
+
+def _physics_template(robot: mujoco.MjSpec) -> mujoco.MjSpec:
+    """The robot asset without the geoms that never collide, unless that changes a body's mass or inertia (a
+    visual geom with density and no ``inertial`` element): then the asset as it is."""
+    stripped = robot.copy()
+    for g in [g for g in stripped.geoms if g.contype == 0 and g.conaffinity == 0]:
+        stripped.delete(g)
+    a, b = robot.copy().compile(), stripped.copy().compile()
+    same = all(np.array_equal(getattr(a, f), getattr(b, f)) for f in ("body_mass", "body_inertia", "body_ipos"))
+    return stripped if same else robot
 
 
 def _allow_sleep(spec: mujoco.MjSpec) -> None:
@@ -371,29 +405,39 @@ def build_scene(
     agv = agv or AgvParams()
     if check_fit:
         agv.check_fits(scenario.cell_size)
+    spec, all_rects, rect_geoms = scene_spec(scenario, agv, sim_dt, sleep, visual=False)
+    names = [consts.ROBOT_PREFIX.format(i).rstrip("/") for i in range(scenario.num_agents)]
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    scene = _scene(scenario, agv, spec, model, data, names, all_rects, rect_geoms)
+    scene.full_spec = lambda: scene_spec(scenario, agv, sim_dt, sleep, visual=True)[0]
+    return scene
+
+
+def scene_spec(scenario: Scenario, agv: AgvParams, sim_dt: float, sleep: bool, visual: bool):
+    """The scene's spec -> (spec, obstacle rectangles, their geoms); ``visual``: with the geoms that never
+    collide (robot visuals, grid lines, goal discs), else only what MuJoCo's physics needs."""
     H, W = scenario.shape
     c = scenario.cell_size
     spec = _new_spec(scenario, sim_dt)
     world = spec.worldbody
     _add_floor_light_camera(world, H, W, c)
-    # Bodies whose geoms never collide (all bits 0) are skipped by MuJoCo's body-level broadphase, so
-    # decorations live in their own static body rather than in the world body next to the floor.
-    deco = world.add_body(name="decorations")
-    _add_grid_lines(deco, H, W, c)
+    if visual:  # in the world body: the full scene is only rendered, and so keeps the physics model's bodies
+        _add_grid_lines(world, H, W, c)
     all_rects, rect_geoms = _add_obstacles(world, scenario)
-    _add_goal_markers(deco, scenario)
+    if visual:
+        _add_goal_markers(world, scenario)
 
     # robots: the asset instanced once per robot (grown by doubling, then attached once)
     robot_spec = mujoco.MjSpec.from_file(agv.xml)
+    if not visual:
+        robot_spec = _physics_template(robot_spec)
     starts_xy = cell_to_world(scenario.starts, (H, W), c)
     _place_robots(spec, robot_spec, starts_xy)
-    names = [consts.ROBOT_PREFIX.format(i).rstrip("/") for i in range(scenario.num_agents)]
     if sleep:
         _allow_sleep(spec)
-    model = spec.compile()
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    return _scene(scenario, agv, spec, model, data, names, all_rects, rect_geoms)
+    return spec, all_rects, rect_geoms
 
 
 def _scene(scenario: Scenario, agv: AgvParams, spec, model, data, names: list[str], all_rects, rect_geoms) -> Scene:

@@ -303,6 +303,10 @@ class GraphRun:
         self.after_last = np.array([m[-1].step + 1 if m else 0 for m in self.moves], dtype=np.int64)
         self.centres = cell_to_world(np.indices(sc.shape).transpose(1, 2, 0), sc.shape, self.c)  # [H, W, 2]
         self.gate_ok: set[tuple[int, int]] = set()  # latched dependencies (robot, move) whose deps are met
+        # robot i waiting at a gate on a robot j's progress: (move k, j, j's phase, next move, run end) when j's
+        # state failed the test; until j's state changes the test fails again (it reads nothing else of j before)
+        self.blocked: list[tuple | None] = [None] * N
+        self._why = -1  # the robot whose state failed the last _dep_met (-1: a pose test, or met)
         self.radius = ex.agv.circumradius
         self.hl, self.hw = ex.agv.half_length, ex.agv.half_width
         self.tick = 0
@@ -481,6 +485,7 @@ class GraphRun:
 
     # ------------------------------------------------------------------ dependencies
     def _dep_met(self, i: int, k: int) -> bool:
+        self._why = -1
         if (i, k) in self.gate_ok:
             return True
         moves, nxt, phase, run_end = self.moves, self.nxt, self.phase, self.run_end
@@ -489,10 +494,12 @@ class GraphRun:
         est = self.ex._sensed()
         for j, L in mv.deps:
             if L < 0:
+                self._why = j
                 return False  # j never leaves (illegal plan): the deadlock check reports it
             if nxt[j] > L:
                 continue  # j finished the move out of c (and settled beyond it)
             if not (phase[j] in (MOVE, SETTLE) and nxt[j] <= L <= run_end[j]):
+                self._why = j
                 return False
             lm = moves[j][L]
             u = self.centres[lm.dst] - centre  # j's direction of travel
@@ -603,6 +610,11 @@ class GraphRun:
 
     def _on_gate(self, i: int, now: float, est: np.ndarray) -> tuple[bool, bool]:
         k = int(self.nxt[i])
+        b = self.blocked[i]
+        if b is not None and b[0] == k:
+            j = b[1]
+            if self.phase[j] == b[2] and self.nxt[j] == b[3] and self.run_end[j] == b[4]:
+                return False, False  # what failed the test last time is as it was: it fails again
         moves = self.moves[i]
         mv = moves[k]
         if mv.group >= 0:
@@ -616,6 +628,8 @@ class GraphRun:
                 self.layer.coordinate([r for r, _ in members], mv.group)
             return False, True
         if not self._dep_met(i, k):
+            j = self._why
+            self.blocked[i] = None if j < 0 else (k, j, self.phase[j], self.nxt[j], self.run_end[j])
             return False, False
         k1 = k
         if self.merge:

@@ -41,7 +41,7 @@ from ...rollout import decision_step, new_decision_state, rollout
 from ...rules import default_max_steps
 from ...scenario import Scenario
 from ..agv import AgvParams
-from ..control import Gains, wheel_command, yaw_from_quat
+from ..control import Gains, tracking_errors, wheel_command, yaw_from_quat
 from ..fleet import Fleet, apply_fleet
 from ..localisation import make_estimator
 from ..monitor import Monitor
@@ -66,6 +66,9 @@ class ExecutorConfig:
     check_fit: refuse an AGV too large for the cells (False only to study unsafe footprints).
     sleep: robots standing still sleep in MuJoCo (``build_scene(sleep=True)``) and are woken when commanded
     (a wheel command above ``WAKE_BELOW`` rad/s); off by default (the historical, bit-identical physics).
+    With it a holding robot parks as a real AGV does once it is in position: while its reference stays at rest
+    and its estimated along-track and heading errors have come within ``PARK_WINDOW`` of the settle
+    tolerances, its drives get zero speed (no answer to the floor codes' reading noise), so it can sleep.
     """
 
     sim_dt: float = 0.005
@@ -128,6 +131,10 @@ class ExecutorConfig:
 
 #: rad/s: a wheel command at most this small leaves a sleeping robot asleep (ExecutorConfig.sleep)
 WAKE_BELOW = 1e-3
+#: A holding robot parks (zero wheel commands) once its estimated errors are within this fraction of the settle
+#: tolerances, and stays parked until its reference moves: an in-position window inside the settle test, so a parked
+#: robot has always settled; with the realistic fleet's floor-code noise (1 mm, 0.2 deg) the estimate rarely leaves it.
+PARK_WINDOW = 0.5
 
 MONITOR_ARRAYS = ("clearance", "clearance_pair", "obstacle_clearance", "obstacle_robot", "tilt", "slip")
 
@@ -232,6 +239,9 @@ class Executor:
         self._active: dict[tuple, dict] = {}
         xy = cell_to_world(self.scenario.starts, self.scenario.shape, self.scenario.cell_size)
         self._ref_now = np.concatenate([xy, self._yaw[:, None]], axis=1)  # [N, 3]
+        self._tree = self.model.body_treeid[self.scene.body]  # [N] each robot's kinematic tree (what MuJoCo sleeps)
+        self._parked = np.zeros(N, dtype=bool)  # robots holding still in position (config.sleep: _park)
+        self._park_ref = np.full((N, 3), np.nan)  # the last period's references (nan: none yet)
         self.monitor.reset()
         self.monitor.physics_step(self._pose())
         fl = self.fleet
@@ -324,8 +334,26 @@ class Executor:
                 ref, vel = ahead[0], ahead[1] * self.safety.rate[:, None]
         # the monitor's cos / sin of the true yaw serve the controller when it steers on the true pose
         cs = cs if sensed is pose else None
-        self._drive(wheel_command(sensed, ref, vel, self.config.gains, agv.wheel_radius, agv.track,
-                                  agv.max_wheel_speed, cs))  # fmt: skip
+        wheels = wheel_command(sensed, ref, vel, self.config.gains, agv.wheel_radius, agv.track, agv.max_wheel_speed,
+                               cs)  # fmt: skip
+        if self.config.sleep:
+            self._park(sensed, ref, vel, wheels)
+        self._drive(wheels)
+
+    def _park(self, sensed: np.ndarray, ref: np.ndarray, vel: np.ndarray, wheels: np.ndarray) -> None:
+        """Zero the wheel commands float[N, 2] (in place) of the parked robots: reference at rest and unchanged
+        since the last period, and the estimate in position (:data:`PARK_WINDOW`) now or since the robot parked."""
+        cfg = self.config
+        rest = ~vel.any(axis=1) & (ref == self._park_ref).all(axis=1)  # [N]
+        parked = self._parked & rest
+        ask = np.flatnonzero(rest & ~parked)  # holding robots not parked yet: are they in position now?
+        if len(ask):
+            along, _, heading = tracking_errors(sensed[ask], ref[ask])
+            near = (np.abs(along) < PARK_WINDOW * cfg.settle_position) & (np.abs(heading) < PARK_WINDOW * cfg.settle_heading)
+            parked[ask[near]] = True
+        self._parked = parked
+        self._park_ref = ref.copy()
+        wheels[parked] = 0.0
 
     def _drive(self, wheels: np.ndarray) -> None:
         """Wheel speed commands float[N, 2] to the servos, through the fleet's actuation delay line when it has one."""
@@ -347,8 +375,7 @@ class Executor:
     def _wake(self, wheels: np.ndarray) -> None:
         """Wake the sleeping robots whose servos get a command: MuJoCo wakes a tree whose qvel is written (a
         nudge of 1e-12 rad/s on its yaw rate); a sleeping robot's tiny feedback commands are left unapplied."""
-        tree = self.model.body_treeid[self.scene.body]  # [N]
-        wake = (self.data.tree_awake[tree] == 0) & (np.abs(wheels).max(axis=1) > WAKE_BELOW)
+        wake = (self.data.tree_awake[self._tree] == 0) & (np.abs(wheels).max(axis=1) > WAKE_BELOW)
         if wake.any():
             self.data.qvel[self._vidx[wake, 5]] += 1e-12
 
