@@ -78,14 +78,15 @@ def test_dots_video_shows_every_robot(big, tmp_path):
     scene, plan = big
     tr = _trace(scene, plan)
     mark = {"time": 1.0, "duration": 0.5, "position": [3.0, 42.0, 0.0], "kind": "contact", "label": "CONTACT x"}
-    info = render_video(scene.render_model(), tr, tmp_path / "v.mp4", width=320, height=240, progress=False, markers=[mark])
+    model = scene.render_model()
+    info = render_video(model, tr, tmp_path / "v.mp4", width=320, height=240, progress=False, markers=[mark])
     with imageio.get_reader(tmp_path / "v.mp4") as reader:
         frames = [f for f in reader]
     assert len(frames) == info.frames and frames[0].shape == (240, 320, 3)
     from tirl_phys.physics.render import _MapView
 
     view = _MapView(scene.scenario, 320, 240)
-    colours = scene.render_model().geom_rgba[[scene.render_model().geom(f"agv{i}/deck").id for i in range(2)], :3] * 255
+    colours = model.geom_rgba[[model.geom(f"agv{i}/deck").id for i in range(2)], :3] * 255
     for i, (x, y) in enumerate(view.px(tr.pose[0, :, :2])):  # each robot's dot is in its colour in frame 0
         px = frames[0][int(round(y)), int(round(x))].astype(float)
         assert np.abs(px - colours[i]).max() < 60, (i, px, colours[i])

@@ -349,7 +349,8 @@ class Executor:
         ask = np.flatnonzero(rest & ~parked)  # holding robots not parked yet: are they in position now?
         if len(ask):
             along, _, heading = tracking_errors(sensed[ask], ref[ask])
-            near = (np.abs(along) < PARK_WINDOW * cfg.settle_position) & (np.abs(heading) < PARK_WINDOW * cfg.settle_heading)
+            near = np.abs(along) < PARK_WINDOW * cfg.settle_position
+            near &= np.abs(heading) < PARK_WINDOW * cfg.settle_heading
             parked[ask[near]] = True
         self._parked = parked
         self._park_ref = ref.copy()
