@@ -47,10 +47,24 @@ def test_validate_lifelong_bad_options_exit_2(tmp_path, extra, capsys):
     assert not (tmp_path / "v" / "report.json").exists()
 
 
+def test_validate_lifelong_sleep_parks_the_fleet_in_every_run(tmp_path):
+    out = tmp_path / "v"
+    rc = main(["validate", "pogema-lifelong:8:3:0:0.0", "--solver", "pibt", "--steps", "8", "--runs", "1",
+               "--sleep", "--fleet", "realistic", "--no-video", "--no-progress", "--out", str(out)])  # fmt: skip
+    assert rc == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["config"]["sleep"] is True and rep["summary"]["verdicts"] == {"CLEAN": 1}
+    run = json.loads((out / "runs" / "fleet_seed_0" / "report.json").read_text())
+    assert run["sleep"] is True
+
+
 def test_one_shot_validate_rejects_lifelong_options_and_unknown_solvers(tmp_path, capsys):
     assert main(["validate", "random:8:2:0.1:0", "--solver", "pibt", "--runs", "1", "--steps", "4",
                  "--out", str(tmp_path)]) == 2  # fmt: skip
     assert "--steps is for a lifelong PROBLEM" in capsys.readouterr().err
+    assert main(["validate", "random:8:2:0.1:0", "--solver", "pibt", "--runs", "1", "--sleep",
+                 "--out", str(tmp_path)]) == 2  # fmt: skip
+    assert "--sleep is for a lifelong PROBLEM" in capsys.readouterr().err
     assert main(["validate", "random:8:2:0.1:0", "--solver", "lacam:2:1", "--runs", "1", "--out", str(tmp_path)]) == 2
     assert "unknown planner" in capsys.readouterr().err
 

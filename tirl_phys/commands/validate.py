@@ -108,10 +108,12 @@ def add_arguments(p) -> None:
     life.add_argument("--commit-horizon", type=int, default=None, help="extend the plan this many steps before its end")
     life.add_argument("--extend", type=int, default=None, help="grid steps per extension (default 10)")
     life.add_argument("--shield", choices=("pibt",), default=None, help="run the policy under the PIBT shield")
+    life.add_argument("--sleep", action="store_const", const=True, default=None,
+                      help="robots holding still in position park and sleep in MuJoCo (faster runs)")  # fmt: skip
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
 
-LIFELONG_ONLY = ("steps", "sim_hours", "commit_horizon", "extend", "shield")
+LIFELONG_ONLY = ("steps", "sim_hours", "commit_horizon", "extend", "shield", "sleep")
 
 
 def build_lifelong(args):
@@ -150,6 +152,7 @@ def build_lifelong(args):
         seed=args.seed,
         solver_seed=args.policy_seed,
         thresholds=args.thresholds,
+        sleep=bool(args.sleep),
     )
 
 

@@ -67,6 +67,7 @@ class LifelongCampaign:
     seed: int
     solver_seed: int = 0
     thresholds: str | None = None
+    sleep: bool = False  # parked robots sleep in MuJoCo (run_physical's sleep)
 
 
 def _solver(c: LifelongCampaign):
@@ -95,6 +96,7 @@ def one_run(c: LifelongCampaign, fleet_seed: int, out: Path) -> dict:
         fleet_name=c.fleet,
         thresholds=Thresholds.load(c.thresholds),
         progress=False,
+        sleep=c.sleep,
     )
     write_report(out, run, phys)
     audit = json.loads((out / "audit.json").read_text()) if (out / "audit.json").is_file() else {}
