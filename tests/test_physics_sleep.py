@@ -46,7 +46,7 @@ def test_a_noisy_fleets_holding_robot_parks_and_sleeps(monkeypatch):
     assert awake.data.tree_awake[tree[1]] == 1
 
 
-def test_park_latches_in_position_until_the_reference_moves():
+def test_park_latches_in_position_until_the_reference_moves_or_the_estimate_leaves_the_tolerance():
     from tirl_phys.physics.executors.base import PARK_WINDOW
 
     sc = Scenario(parse_grid(["...."]), [[0, 0], [0, 1], [0, 2]], [[0, 0], [0, 1], [0, 2]], 0.5, "park")
@@ -67,6 +67,11 @@ def test_park_latches_in_position_until_the_reference_moves():
     assert not park(np.zeros(3), ref).any()  # no reference before: nothing is known to be at rest
     assert park(np.array([0.4 * win, 1.5 * win, 0.0]), ref).tolist() == [True, False, False]
     assert park(np.array([1.5 * win, 1.5 * win, 0.0]), ref).tolist() == [True, False, False]  # latched
+    # a reading that puts robot 0 outside the settle tolerance (2 x the window) unparks it; back inside the window
+    # it parks again
+    assert park(np.array([2.2 * win, 1.5 * win, 0.0]), ref).tolist() == [False, False, False]
+    assert park(np.array([1.5 * win, 1.5 * win, 0.0]), ref).tolist() == [False, False, False]
+    assert park(np.array([0.4 * win, 1.5 * win, 0.0]), ref).tolist() == [True, False, False]
     moved = ref.copy()
     moved[0, 0] += 0.001
     # robot 0's reference moved: unparked; robot 1 came into position: parked

@@ -132,8 +132,9 @@ class ExecutorConfig:
 #: rad/s: a wheel command at most this small leaves a sleeping robot asleep (ExecutorConfig.sleep)
 WAKE_BELOW = 1e-3
 #: A holding robot parks (zero wheel commands) once its estimated errors are within this fraction of the settle
-#: tolerances, and stays parked until its reference moves: an in-position window inside the settle test, so a parked
-#: robot has always settled; with the realistic fleet's floor-code noise (1 mm, 0.2 deg) the estimate rarely leaves it.
+#: tolerances, and stays parked until its reference moves or its estimate leaves the settle tolerances: an
+#: in-position window inside the settle test, so a parked robot has always settled; with the realistic fleet's
+#: floor-code noise (1 mm, 0.2 deg) the estimate leaves the tolerances only when the robot is really off its pose.
 PARK_WINDOW = 0.5
 
 MONITOR_ARRAYS = ("clearance", "clearance_pair", "obstacle_clearance", "obstacle_robot", "tilt", "slip")
@@ -342,16 +343,20 @@ class Executor:
 
     def _park(self, sensed: np.ndarray, ref: np.ndarray, vel: np.ndarray, wheels: np.ndarray) -> None:
         """Zero the wheel commands float[N, 2] (in place) of the parked robots: reference at rest and unchanged
-        since the last period, and the estimate in position (:data:`PARK_WINDOW`) now or since the robot parked."""
+        since the last period, and the estimate in position (:data:`PARK_WINDOW`) now, or within the settle
+        tolerances since the robot parked."""
         cfg = self.config
         rest = ~vel.any(axis=1) & (ref == self._park_ref).all(axis=1)  # [N]
         parked = self._parked & rest
-        ask = np.flatnonzero(rest & ~parked)  # holding robots not parked yet: are they in position now?
+        ask = np.flatnonzero(rest)
         if len(ask):
             along, _, heading = tracking_errors(sensed[ask], ref[ask])
-            near = np.abs(along) < PARK_WINDOW * cfg.settle_position
-            near &= np.abs(heading) < PARK_WINDOW * cfg.settle_heading
-            parked[ask[near]] = True
+            along, heading = np.abs(along), np.abs(heading)
+            # hysteresis: park inside the window, stay parked until the estimate leaves the settle tolerances (a
+            # floor code that shows the robot off its pose unparks it, and the hold corrects it)
+            near = (along < PARK_WINDOW * cfg.settle_position) & (heading < PARK_WINDOW * cfg.settle_heading)
+            inside = (along < cfg.settle_position) & (heading < cfg.settle_heading)
+            parked[ask] = (parked[ask] & inside) | near
         self._parked = parked
         self._park_ref = ref.copy()
         wheels[parked] = 0.0
