@@ -68,7 +68,8 @@ class ExecutorConfig:
     (a wheel command above ``WAKE_BELOW`` rad/s); off by default (the historical, bit-identical physics).
     With it a holding robot parks as a real AGV does once it is in position: while its reference stays at rest
     and its estimated along-track and heading errors have come within ``PARK_WINDOW`` of the settle
-    tolerances, its drives get zero speed (no answer to the floor codes' reading noise), so it can sleep.
+    tolerances, its drives get zero speed (no answer to the floor codes' reading noise), so it can sleep; it
+    unparks when the reference moves or the estimate leaves the settle tolerances.
     """
 
     sim_dt: float = 0.005
