@@ -40,13 +40,14 @@ def test_a_noisy_fleets_holding_robot_parks_and_sleeps(monkeypatch):
     tree = ex.model.body_treeid[ex.scene.body]
     assert ex._parked[1] and ex.data.tree_awake[tree[1]] == 0
 
-    monkeypatch.setattr(Executor, "_park", lambda ex, sensed, ref, vel, wheels: None)
+    monkeypatch.setattr(Executor, "_park", lambda ex, errors, ref, vel, wheels: None)
     awake = make_executor("adg", sc, config=ExecutorConfig(sleep=True), fleet=preset("realistic").sample(2, 0))
     awake.run_plan(plan)
     assert awake.data.tree_awake[tree[1]] == 1
 
 
 def test_park_latches_in_position_until_the_reference_moves_or_the_estimate_leaves_the_tolerance():
+    from tirl_phys.physics.control import tracking_errors
     from tirl_phys.physics.executors.base import PARK_WINDOW
 
     sc = Scenario(parse_grid(["...."]), [[0, 0], [0, 1], [0, 2]], [[0, 0], [0, 1], [0, 2]], 0.5, "park")
@@ -61,7 +62,7 @@ def test_park_latches_in_position_until_the_reference_moves_or_the_estimate_leav
         sensed = ref_now.copy()
         sensed[:, 0] -= sensed_dx
         wheels = np.ones((3, 2))
-        ex._park(sensed, ref_now, vel, wheels)
+        ex._park(tracking_errors(sensed, ref_now), ref_now, vel, wheels)
         return ~wheels.any(axis=1)
 
     assert not park(np.zeros(3), ref).any()  # no reference before: nothing is known to be at rest

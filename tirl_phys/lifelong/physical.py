@@ -172,10 +172,10 @@ def run_physical(
     first = session.advance(min(commit + extend, steps or (1 << 30)))
     start = np.concatenate([p.starts[None].astype(np.int64), first])  # [T0+1, N, 2]
     sc0 = Scenario(p.obstacles, p.starts, p.starts, p.cell_size, p.name, source=p.source)
-    config = None
-    if sim_dt is not None or sleep:
+    config = ExecutorConfig(sleep=sleep)
+    if sim_dt is not None:
         try:  # (ExecutorConfig checks the timestep against the control period)
-            config = ExecutorConfig(**({} if sim_dt is None else {"sim_dt": sim_dt}), sleep=sleep)
+            config = ExecutorConfig(sim_dt=sim_dt, sleep=sleep)
         except InputError as exc:
             raise InputError(f"--sim-dt {sim_dt:g}: {exc}") from None
     ex = ExtendingAdgExecutor(sc0, config, None, fleet)

@@ -52,9 +52,11 @@ def tracking_errors(pose: np.ndarray, ref: np.ndarray, cos_sin: tuple | None = N
 
 
 def _tracking_law(pose: np.ndarray, ref: np.ndarray, ref_vel: np.ndarray, gains: Gains,
-                  cos_sin: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """(v, omega) float[N] each: the tracking law of :func:`body_command`."""
-    ex, ey, eth = tracking_errors(pose, ref, cos_sin)
+                  cos_sin: tuple | None = None,
+                  errors: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """(v, omega) float[N] each: the tracking law of :func:`body_command`; ``errors``: the caller's
+    ``tracking_errors(pose, ref, cos_sin)`` when it has them."""
+    ex, ey, eth = tracking_errors(pose, ref, cos_sin) if errors is None else errors
     v_r, w_r = ref_vel[:, 0], ref_vel[:, 1]
     v = v_r * np.cos(eth) + gains.k_along * ex
     w = w_r + gains.k_cross * v_r * ey + gains.k_heading * np.sin(eth)
@@ -80,10 +82,12 @@ def body_command(pose: np.ndarray, ref: np.ndarray, ref_vel: np.ndarray, gains: 
 
 
 def wheel_command(pose: np.ndarray, ref: np.ndarray, ref_vel: np.ndarray, gains: Gains, wheel_radius: float,
-                  track: float, max_speed: float, cos_sin: tuple | None = None) -> np.ndarray:  # fmt: skip
+                  track: float, max_speed: float, cos_sin: tuple | None = None,
+                  errors: tuple | None = None) -> np.ndarray:  # fmt: skip
     """``wheel_speeds(body_command(pose, ref, ref_vel, gains), ...)`` without the stacking in between (the same
-    numbers): the executor's per-control-period hot path.  ``cos_sin``: see :func:`tracking_errors`."""
-    return _wheels(*_tracking_law(pose, ref, ref_vel, gains, cos_sin), wheel_radius, track, max_speed)
+    numbers): the executor's per-control-period hot path.  ``cos_sin``: see :func:`tracking_errors`; ``errors``:
+    its result, when the caller computed it already."""
+    return _wheels(*_tracking_law(pose, ref, ref_vel, gains, cos_sin, errors), wheel_radius, track, max_speed)
 
 
 def wheel_speeds(cmd: np.ndarray, wheel_radius: float, track: float, max_speed: float) -> np.ndarray:

@@ -336,23 +336,23 @@ class Executor:
                 ref, vel = ahead[0], ahead[1] * self.safety.rate[:, None]
         # the monitor's cos / sin of the true yaw serve the controller when it steers on the true pose
         cs = cs if sensed is pose else None
+        errors = tracking_errors(sensed, ref, cs) if self.config.sleep else None  # the controller's and parking's
         wheels = wheel_command(sensed, ref, vel, self.config.gains, agv.wheel_radius, agv.track, agv.max_wheel_speed,
-                               cs)  # fmt: skip
-        if self.config.sleep:
-            self._park(sensed, ref, vel, wheels)
+                               cs, errors)  # fmt: skip
+        if errors is not None:
+            self._park(errors, ref, vel, wheels)
         self._drive(wheels)
 
-    def _park(self, sensed: np.ndarray, ref: np.ndarray, vel: np.ndarray, wheels: np.ndarray) -> None:
+    def _park(self, errors: tuple, ref: np.ndarray, vel: np.ndarray, wheels: np.ndarray) -> None:
         """Zero the wheel commands float[N, 2] (in place) of the parked robots: reference at rest and unchanged
         since the last period, and the estimate in position (:data:`PARK_WINDOW`) now, or within the settle
-        tolerances since the robot parked."""
+        tolerances since the robot parked.  ``errors``: the estimate's ``tracking_errors`` to ``ref``."""
         cfg = self.config
         rest = ~vel.any(axis=1) & (ref == self._park_ref).all(axis=1)  # [N]
         parked = self._parked & rest
         ask = np.flatnonzero(rest)
         if len(ask):
-            along, _, heading = tracking_errors(sensed[ask], ref[ask])
-            along, heading = np.abs(along), np.abs(heading)
+            along, heading = np.abs(errors[0][ask]), np.abs(errors[2][ask])
             # hysteresis: park inside the window, stay parked until the estimate leaves the settle tolerances (a
             # floor code that shows the robot off its pose unparks it, and the hold corrects it)
             near = (along < PARK_WINDOW * cfg.settle_position) & (heading < PARK_WINDOW * cfg.settle_heading)
