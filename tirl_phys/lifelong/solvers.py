@@ -38,7 +38,7 @@ from ..rules import action_between
 from ..scenario import Scenario
 from .env import BatchLifelongEnv, LifelongObserver
 
-SOLVERS = ("pibt", "lacam")
+SOLVERS = ("pibt", "lacam", "lns")
 DEFAULT_WINDOW = 0  # LaCAM plans to the goals themselves (docs/lifelong.md)
 DEFAULT_HORIZON = 1  # replan every step: 3.90 vs 3.83 goals/step at H = 2 on pogema-lifelong:17-21:64:0
 LACAM_TIME_LIMIT = 0.3  # CPU s per replan; past it the step is a PIBT step (and the next step replans)
@@ -310,10 +310,21 @@ class PolicySolver:
 
 
 def make_solver(spec: str, seed: int = 0):
-    """``pibt`` or ``lacam[:W:H]`` -> a solver; InputError naming the spec when malformed."""
+    """``pibt``, ``lacam[:W:H]`` or ``lns[:W:I]`` -> a solver; InputError naming the spec when malformed."""
     name, _, rest = spec.partition(":")
     if name == "pibt" and not rest:
         return PibtSolver(seed)
+    if name == "lns":
+        from .lns import DEFAULT_ITERATIONS, DEFAULT_WINDOW, LnsSolver  # lns builds on this module
+
+        parts = rest.split(":") if rest else []
+        if len(parts) not in (0, 2):
+            raise InputError(f"--solver {spec}: expected lns or lns:W:I")
+        try:
+            w, it = (int(parts[0]), int(parts[1])) if parts else (DEFAULT_WINDOW, DEFAULT_ITERATIONS)
+        except ValueError:
+            raise InputError(f"--solver {spec}: W and I must be integers") from None
+        return LnsSolver(w, it, seed=seed)
     if name == "lacam":
         parts = rest.split(":") if rest else []
         if len(parts) not in (0, 2):
@@ -323,7 +334,8 @@ def make_solver(spec: str, seed: int = 0):
         except ValueError:
             raise InputError(f"--solver {spec}: W and H must be integers") from None
         return LacamSolver(w, h, seed=seed)
-    raise InputError(f"--solver {spec}: unknown lifelong solver (known: pibt, lacam[:W:H], or --policy CKPT)")
+    known = "pibt, lacam[:W:H], lns[:W:I], or --policy CKPT"
+    raise InputError(f"--solver {spec}: unknown lifelong solver (known: {known})")
 
 
 __all__ = ["SOLVERS", "LacamSolver", "PibtCore", "PibtSolver", "PolicySolver", "distinct_targets", "make_solver"]
