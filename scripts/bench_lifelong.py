@@ -4,11 +4,11 @@ Rows:
 - ``lorr``: a LoRR example problem (default the 400-robot random-example_400) with windowed PIBT for --lorr-steps
   grid steps (target: 1,000 steps in <= 60 s CPU);
 - ``pogema``: POGEMA-recipe instances pogema-lifelong:17-21:64:SEED (SEED in --seeds; random maps 17-21 cells a
-  side, density drawn in [0, 0.3]), 256 steps, for each of --solvers (pibt, lacam[:W:H], policy:CKPT[+pibt]):
-  mean goals per step (targets: rolling-horizon LaCAM >= 3.82, the shipped policy >= 2.42), bounces (0 = every
-  step valid under the step rules), CPU ms per step.
+  side, density drawn in [0, 0.3]), 256 steps, for each of --solvers (pibt, lacam[:W:H], lns[:W:I],
+  lacam-lns[:W:I], policy:CKPT[+pibt]): mean goals per step (targets: a rolling-horizon planner >= 3.82, RHCR's;
+  the shipped policy >= 2.42), bounces (0 = every step valid under the step rules), CPU ms per step.
 
-  python scripts/bench_lifelong.py --seeds 0-19 --solvers pibt,lacam:0:1,policy:policies/tirl.pt+pibt --json out.json
+  python scripts/bench_lifelong.py --seeds 8-15 --solvers pibt,lacam:0:1,lns,policy:policies/tirl.pt+pibt --json o.json
 """
 
 from __future__ import annotations
@@ -51,7 +51,9 @@ def main(argv=None) -> int:
     ap.add_argument("--agents", type=int, default=64)
     ap.add_argument("--steps", type=int, default=256)
     ap.add_argument(
-        "--solvers", default="pibt,lacam:0:1", help="comma-separated: pibt, lacam[:W:H], policy:CKPT[+pibt]"
+        "--solvers",
+        default="pibt,lacam:0:1,lns",
+        help="comma-separated: pibt, lacam[:W:H], lns[:W:I], lacam-lns[:W:I], policy:CKPT[+pibt]",
     )
     ap.add_argument("--json", default=None, help="also write the rows as JSON here ('-' for stdout)")
     args = ap.parse_args(argv)

@@ -286,6 +286,7 @@ def test_cli_lifelong_bad_input_exits_2(tmp_path, capsys):
         (tmp_path / "missing.json", "--solver", "pibt"),
         ("pogema-lifelong:12:4:0", "--solver", "pibt", "--video"),
         ("pogema-lifelong:12:4:0", "--solver", "lacam:3"),
+        ("pogema-lifelong:12:4:0", "--solver", "lns:3"),
     ):
         rc, _, err = run_cli(capsys, "lifelong", *argv, "--out", tmp_path)
         assert rc == 2 and "Traceback" not in err
@@ -331,10 +332,15 @@ def test_bench_lifelong_smoke(tmp_path):
 
     out = tmp_path / "b.json"
     cmd = [sys.executable, str(ROOT / "scripts" / "bench_lifelong.py"), "--lorr-steps", "3", "--seeds", "0",
-           "--agents", "8", "--steps", "4", "--solvers", "pibt,lacam:4:2", "--json", str(out)]  # fmt: skip
+           "--agents", "8", "--steps", "4", "--solvers", "pibt,lacam:4:2,lns:4:10", "--json", str(out)]  # fmt: skip
     subprocess.run(cmd, check=True, capture_output=True, timeout=120)
     rows = json.loads(out.read_text())
-    assert [(r["row"], r["solver"]) for r in rows] == [("lorr", "pibt"), ("pogema", "pibt"), ("pogema", "lacam:4:2")]
+    assert [(r["row"], r["solver"]) for r in rows] == [
+        ("lorr", "pibt"),
+        ("pogema", "pibt"),
+        ("pogema", "lacam:4:2"),
+        ("pogema", "lns:4:10"),
+    ]
     assert all(r["bounces"] == 0 for r in rows)
 
 

@@ -143,10 +143,32 @@ def test_lns_runs_a_lorr_problem_with_delays():
     assert r.bounces == 0 and r.errands_finished > 0 and r.held.sum() > 0  # held robots wait, nobody bounces
 
 
+def test_lacam_started_windows_are_valid_and_counted():
+    p = load_problem("pogema-lifelong:14:24:6:0.15")
+    r = run_lifelong(p, make_solver("lacam-lns:6:20", seed=1), 24)
+    assert r.bounces == 0 and r.solver == "lacam-lns:6:20"
+    assert r.extra["replans"] == 24 and 0 < r.extra["lacam_starts"] <= 24
+
+
 def test_lns_specs():
     s = make_solver("lns")
-    assert isinstance(s, LnsSolver) and s.name == "lns:8:200"
+    assert isinstance(s, LnsSolver) and s.name == "lns:8:200" and not s.lacam
     assert make_solver("lns:5:30").name == "lns:5:30"
-    for bad in ("lns:5", "lns:a:b", "lns:0:10", "lns:4:-1"):
+    assert make_solver("lacam-lns").lacam and make_solver("lacam-lns:4:9").name == "lacam-lns:4:9"
+    for bad in ("lns:5", "lns:a:b", "lns:0:10", "lns:4:-1", "lacam-lns:1"):
         with pytest.raises(InputError):
             make_solver(bad)
+
+
+def test_cli_lifelong_with_lns_writes_the_report(tmp_path):
+    import json
+
+    from tirl_phys.cli import main
+
+    out = tmp_path / "lns"
+    assert (
+        main(["lifelong", "pogema-lifelong:12:8:1:0.1", "--solver", "lns:4:10", "--steps", "20", "--out", str(out)])
+        == 0
+    )
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["solver"] == "lns:4:10" and rep["steps"] == 20 and rep["bounces"] == 0

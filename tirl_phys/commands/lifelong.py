@@ -42,8 +42,9 @@ def add_arguments(p) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument(
         "--solver",
-        metavar="pibt|lacam[:W:H]",
-        help="windowed PIBT or rolling-horizon LaCAM (window W steps, 0 = none; commit H steps)",
+        metavar="pibt|lacam[:W:H]|lns[:W:I]|lacam-lns[:W:I]",
+        help="windowed PIBT, rolling-horizon LaCAM (window W steps, 0 = none; commit H steps), windowed LNS (window "
+        "W, I LNS iterations per step; the best throughput), or windowed LNS also started from LaCAM's plan",
     )
     src.add_argument("--policy", metavar="CKPT", help="a learned policy checkpoint (new goal on arrival)")
     p.add_argument("--shield", choices=("pibt",), default=None, help="run the policy under the PIBT shield")

@@ -66,7 +66,7 @@ def add_arguments(p) -> None:
         "--solver",
         choices=SolverChoices(SOLVERS),
         help="planner whose plan is executed, or orca (ORCA on the AGVs; its own executor); for a lifelong PROBLEM "
-        "pibt or lacam[:W:H] (rolling-horizon LaCAM)",
+        "pibt, lacam[:W:H] (rolling-horizon LaCAM), lns[:W:I] (windowed LNS) or lacam-lns[:W:I]",
     )
     src.add_argument("--plan", metavar="FILE", help="a saved plan.json to execute (single scenario only)")
     p.add_argument(

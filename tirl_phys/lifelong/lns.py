@@ -185,11 +185,18 @@ class LnsSolver:
         iterations: int = DEFAULT_ITERATIONS,
         neighbourhood: int = DEFAULT_NEIGHBOURHOOD,
         seed: int = 0,
+        lacam: bool = False,
     ) -> None:
         if window < 1 or iterations < 0 or neighbourhood < 1:
             raise InputError(f"lns:W:I needs W >= 1 and I >= 0, got W={window}, I={iterations}")
         self.window, self.iterations, self.neighbourhood, self.seed = window, iterations, neighbourhood, seed
         self.name = f"lns:{window}:{iterations}"
+        # lacam: also start from rolling-horizon LaCAM's plan to the goals (its first W steps; deadlock-free where
+        # LaCAM finds a plan within its CPU limit).  Off: validation seeds 0-7 4.15 with it vs 4.15 without, at
+        # 1.6x the CPU, and LaCAM's time limit makes a run depend on the machine
+        self.lacam = lacam
+        if lacam:
+            self.name = f"lacam-lns:{window}:{iterations}"
 
     def reset(self, env: BatchLifelongEnv) -> None:
         self.cores = [PibtCore(env.obstacles[b], env.N, self.seed + b) for b in range(env.B)]
@@ -199,6 +206,18 @@ class LnsSolver:
         self.improved = 0
         self.warm = 0  # windows started from the last plan (the rest from a PIBT roll-out)
         self.plan_cpu = 0.0
+        self.lacam_starts = 0  # windows started from LaCAM's plan
+        if self.lacam:
+            from .solvers import LacamSolver
+
+            self._lacam = LacamSolver(0, 1, seed=self.seed)
+            self._lacam.reset(env)
+            self._lacam.cores = self.cores  # its targets and priorities are ours
+
+    @property
+    def timeouts(self) -> int:
+        """LaCAM replans past their time limit (with ``lacam``)."""
+        return self._lacam.timeouts if self.lacam else 0
 
     def _rollout(self, core, cur: list[int], held: list[bool]) -> list[list[int]]:
         """W PIBT steps from cur with the running priorities (restored afterwards); held robots wait throughout."""
@@ -213,22 +232,29 @@ class LnsSolver:
         return paths
 
     def _window(self, b: int, core, cur: list[int], held: list[bool]) -> list[list[int]]:
-        """The window's initial plan: the cheaper of the shifted last plan and a PIBT roll-out (only the roll-out
-        while a robot is held: the last plan may move it later in the window)."""
-        starts = []
+        """The window's initial plan, the cheapest of: LaCAM's (with ``lacam``), the shifted last plan, a PIBT
+        roll-out.  While a robot is held only the roll-out (the others may move it later in the window)."""
+        starts: list[tuple[str, list[list[int]]]] = []
+        if self.lacam and not any(held):
+            first = self._lacam._plan(b, self._env)
+            if first is not None:
+                full = first + self._lacam.rests[b]  # flat configurations after the current one
+                starts.append(("lacam", [[c] + [full[min(t, len(full) - 1)][i] for t in range(self.window)]
+                                         for i, c in enumerate(cur)]))  # fmt: skip
         prev = self.plans[b]
         if prev is not None and not any(held) and all(p[1] == c for p, c in zip(prev, cur)):
-            starts.append([p[1:] + [p[-1]] for p in prev])
-        starts.append(self._rollout(core, cur, held))
-        total = [sum(window_cost(p, g, d) for p, g, d in zip(s, core.goal, core.dist)) for s in starts]
-        if len(starts) == 2 and total[0] <= total[1]:
-            self.warm += 1
-            return starts[0]
-        return starts[-1]
+            starts.append(("warm", [p[1:] + [p[-1]] for p in prev]))
+        starts.append(("pibt", self._rollout(core, cur, held)))
+        total = [sum(window_cost(p, g, d) for p, g, d in zip(s, core.goal, core.dist)) for _, s in starts]
+        kind, paths = starts[min(range(len(starts)), key=total.__getitem__)]  # the first of equals
+        self.warm += kind == "warm"
+        self.lacam_starts += kind == "lacam"
+        return paths
 
     def act(self, env: BatchLifelongEnv) -> np.ndarray:
         W = env.shape[1]
         out = np.zeros((env.B, env.N), dtype=np.int64)
+        self._env = env
         for b, core in enumerate(self.cores):
             ch = _changed(env, b, core.goal)
             core.set_goals(ch, env.goals[b, ch])

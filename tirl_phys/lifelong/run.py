@@ -105,7 +105,7 @@ class GridSession:
     def result(self) -> LifelongRun:
         env, solver, steps = self.env, self.solver, self.steps
         extra = {}
-        for key in ("replans", "fallbacks", "timeouts", "kept", "improved", "warm", "plan_cpu"):
+        for key in ("replans", "fallbacks", "timeouts", "kept", "improved", "warm", "lacam_starts", "plan_cpu"):
             if hasattr(solver, key):
                 extra[key] = round(float(getattr(solver, key)), 3) if key == "plan_cpu" else int(getattr(solver, key))
         clock = env.delays[0]

@@ -38,7 +38,7 @@ from ..rules import action_between
 from ..scenario import Scenario
 from .env import BatchLifelongEnv, LifelongObserver
 
-SOLVERS = ("pibt", "lacam", "lns")
+SOLVERS = ("pibt", "lacam", "lns", "lacam-lns")
 DEFAULT_WINDOW = 0  # LaCAM plans to the goals themselves (docs/lifelong.md)
 DEFAULT_HORIZON = 1  # replan every step: 3.90 vs 3.83 goals/step at H = 2 on pogema-lifelong:17-21:64:0
 LACAM_TIME_LIMIT = 0.3  # CPU s per replan; past it the step is a PIBT step (and the next step replans)
@@ -310,21 +310,21 @@ class PolicySolver:
 
 
 def make_solver(spec: str, seed: int = 0):
-    """``pibt``, ``lacam[:W:H]`` or ``lns[:W:I]`` -> a solver; InputError naming the spec when malformed."""
+    """``pibt``, ``lacam[:W:H]``, ``lns[:W:I]`` or ``lacam-lns[:W:I]`` -> a solver; InputError on a malformed spec."""
     name, _, rest = spec.partition(":")
     if name == "pibt" and not rest:
         return PibtSolver(seed)
-    if name == "lns":
-        from .lns import DEFAULT_ITERATIONS, DEFAULT_WINDOW, LnsSolver  # lns builds on this module
+    if name in ("lns", "lacam-lns"):
+        from . import lns  # lns builds on this module
 
         parts = rest.split(":") if rest else []
         if len(parts) not in (0, 2):
-            raise InputError(f"--solver {spec}: expected lns or lns:W:I")
+            raise InputError(f"--solver {spec}: expected {name} or {name}:W:I")
         try:
-            w, it = (int(parts[0]), int(parts[1])) if parts else (DEFAULT_WINDOW, DEFAULT_ITERATIONS)
+            w, it = (int(parts[0]), int(parts[1])) if parts else (lns.DEFAULT_WINDOW, lns.DEFAULT_ITERATIONS)
         except ValueError:
             raise InputError(f"--solver {spec}: W and I must be integers") from None
-        return LnsSolver(w, it, seed=seed)
+        return lns.LnsSolver(w, it, seed=seed, lacam=name == "lacam-lns")
     if name == "lacam":
         parts = rest.split(":") if rest else []
         if len(parts) not in (0, 2):
@@ -334,7 +334,7 @@ def make_solver(spec: str, seed: int = 0):
         except ValueError:
             raise InputError(f"--solver {spec}: W and H must be integers") from None
         return LacamSolver(w, h, seed=seed)
-    known = "pibt, lacam[:W:H], lns[:W:I], or --policy CKPT"
+    known = "pibt, lacam[:W:H], lns[:W:I], lacam-lns[:W:I], or --policy CKPT"
     raise InputError(f"--solver {spec}: unknown lifelong solver (known: {known})")
 
 
