@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import InputError
 from .env import BatchLifelongEnv
-from .solvers import PibtCore, _actions, _changed, _flat
+from .pibt_core import PibtCore, _actions, _changed, _flat
 
 DEFAULT_WINDOW = 8  # validation seeds 0-7: W = 5 / 8 / 12 / 16 -> 4.02 / 4.07 / 4.01 / 3.95 goals/step (100 iters)
 DEFAULT_ITERATIONS = 200  # 100 / 200 / 400 -> 4.07 / 4.15 / 4.19 goals/step at 24 / 56 / 96 ms CPU per step
@@ -185,15 +185,15 @@ class LnsSolver:
         iterations: int = DEFAULT_ITERATIONS,
         neighbourhood: int = DEFAULT_NEIGHBOURHOOD,
         seed: int = 0,
-        lacam: bool = False,
+        lacam=None,
     ) -> None:
         if window < 1 or iterations < 0 or neighbourhood < 1:
             raise InputError(f"lns:W:I needs W >= 1 and I >= 0, got W={window}, I={iterations}")
         self.window, self.iterations, self.neighbourhood, self.seed = window, iterations, neighbourhood, seed
         self.name = f"lns:{window}:{iterations}"
-        # lacam: also start from rolling-horizon LaCAM's plan to the goals (its first W steps; deadlock-free where
-        # LaCAM finds a plan within its CPU limit).  Off: validation seeds 0-7 4.15 with it vs 4.15 without, at
-        # 1.6x the CPU, and LaCAM's time limit makes a run depend on the machine
+        # lacam (a rolling-horizon LacamSolver, or None): also start the window from LaCAM's plan to the goals (its
+        # first W steps; deadlock-free where LaCAM finds one within its CPU limit).  Off by default: validation seeds
+        # 0-7 4.15 with it and without, at 1.6x the CPU, and LaCAM's time limit makes a run depend on the machine
         self.lacam = lacam
         if lacam:
             self.name = f"lacam-lns:{window}:{iterations}"
@@ -208,9 +208,7 @@ class LnsSolver:
         self.plan_cpu = 0.0
         self.lacam_starts = 0  # windows started from LaCAM's plan
         if self.lacam:
-            from .solvers import LacamSolver
-
-            self._lacam = LacamSolver(0, 1, seed=self.seed)
+            self._lacam = self.lacam
             self._lacam.reset(env)
             self._lacam.cores = self.cores  # its targets and priorities are ours
 

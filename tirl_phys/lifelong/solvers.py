@@ -1,4 +1,4 @@
-"""Lifelong solvers: windowed PIBT, rolling-horizon LaCAM (RHCR's scheme) and a learned policy.
+"""Lifelong solvers: windowed PIBT, rolling-horizon LaCAM (RHCR's scheme), windowed LNS and a learned policy.
 
 Each solver decides one joint action per step for every problem of a :class:`BatchLifelongEnv`
 (``reset(env)``, then ``act(env) -> int[B, N]``); the env applies the step rules, so every step is judged by
@@ -16,6 +16,7 @@ them (planners must cause no bounce; the env counts any).
   finds no plan within its time limit, or a delay holds a robot the plan moves, that step is a PIBT step and
   the next one replans (``keep=True`` instead goes on along the last plan found, still a valid joint plan from
   there: measured worse on the validation seeds, see docs/lifelong.md).
+- ``lns:W:I`` / ``lacam-lns:W:I``: windowed LNS (:mod:`.lns`; the latter also starts each window from LaCAM's plan).
 - ``policy``: a learned policy (any PolicyLike: ``tirl-phys`` checkpoints, optionally under the PIBT shield)
   closed loop on observations whose heuristic channels follow each robot's current goal; nothing retrained.
   The shield's priorities drop back to the tie-break on arrival, as PIBT's.
@@ -28,109 +29,19 @@ from collections import deque
 
 import numpy as np
 
-from ..distance import distance_tables
 from ..errors import InputError
 from ..experts.lacam import solve_lacam
-from ..experts.pibt import NONE, _recursion_room, assign, candidate_orders, neighbour_table
 from ..observation import make_observation
 from ..rollout import decide, new_decision_state
-from ..rules import action_between
 from ..scenario import Scenario
+from . import lns
 from .env import BatchLifelongEnv, LifelongObserver
+from .pibt_core import PibtCore, _actions, _changed, _flat
 
 SOLVERS = ("pibt", "lacam", "lns", "lacam-lns")
 DEFAULT_WINDOW = 0  # LaCAM plans to the goals themselves (docs/lifelong.md)
 DEFAULT_HORIZON = 1  # replan every step: 3.90 vs 3.83 goals/step at H = 2 on pogema-lifelong:17-21:64:0
 LACAM_TIME_LIMIT = 0.3  # CPU s per replan; past it the step is a PIBT step (and the next step replans)
-
-
-class PibtCore:
-    """PIBT over flat cells for one problem with goals that change (a lifelong :class:`PibtPlanner`)."""
-
-    VARIANTS = 4
-
-    def __init__(self, obstacles: np.ndarray, robots: int, seed: int = 0) -> None:
-        self.obstacles = np.asarray(obstacles, dtype=bool)
-        H, W = self.obstacles.shape
-        self.W = W
-        self.nbrs = neighbour_table(~self.obstacles)
-        self.rng = np.random.default_rng(seed)
-        self.base = self.rng.random(robots).tolist()  # tie-breaks in [0, 1)
-        self.prio = list(self.base)
-        self.dist: list[list[int]] = [[] for _ in range(robots)]
-        self.goal = [NONE] * robots
-        self._memo: list[dict] = [{} for _ in range(robots)]
-        self._occ_now = [NONE] * (H * W)
-        self._occ_next = [NONE] * (H * W)
-        _recursion_room(robots)
-
-    def set_goals(self, robots: np.ndarray, goals: np.ndarray) -> None:
-        """New goals int[k, 2] for robots int[k]; their priorities drop back to the tie-break."""
-        if len(robots) == 0:
-            return
-        tabs = distance_tables(self.obstacles, goals).reshape(len(robots), -1)  # int32[k, H*W]
-        for i, g, tab in zip(robots.tolist(), goals.tolist(), tabs):
-            flat = g[0] * self.W + g[1]
-            if flat != self.goal[i]:
-                self.goal[i] = flat
-                self.dist[i] = tab.tolist()
-                self._memo[i] = {}
-            self.prio[i] = self.base[i]
-
-    def _orders(self, i: int, v: int):
-        m = self._memo[i]
-        out = m.get(v)
-        if out is None:
-            out = m[v] = candidate_orders(self.dist[i], self.nbrs[v], v, self.VARIANTS)
-        return out
-
-    def age(self, cur: list[int]) -> None:
-        """PIBT's priority update for one step: +1 while travelling, back to the tie-break on the goal."""
-        prio, base, goal = self.prio, self.base, self.goal
-        for i, c in enumerate(cur):
-            prio[i] = base[i] if c == goal[i] else prio[i] + 1.0
-
-    def step(self, cur: list[int], held: list[bool], age: bool = True) -> list[int]:
-        """Next flat cells from ``cur``; held robots stay.  ``age``: apply this step's priority update."""
-        n = len(cur)
-        prio = self.prio
-        if age:
-            self.age(cur)
-        order = sorted(range(n), key=prio.__getitem__, reverse=True)
-        var = self.rng.integers(0, self.VARIANTS, size=n).tolist()
-        cand = [(c,) if h else self._orders(i, c)[v] for i, (c, v, h) in enumerate(zip(cur, var, held))]
-        occ_now, occ_next = self._occ_now, self._occ_next
-        for i, c in enumerate(cur):
-            occ_now[c] = i
-        nxt = [NONE] * n
-        assign(order, cur, cand, nxt, occ_now, occ_next)
-        for c in cur:
-            occ_now[c] = NONE
-        for c in nxt:
-            occ_next[c] = NONE
-        return nxt
-
-
-def _changed(env: BatchLifelongEnv, b: int, known: list[int]) -> np.ndarray:
-    """Robots of problem b whose goal changed in the last step or differs from ``known`` (flat cells)."""
-    W = env.shape[1]
-    flat = env.goals[b, :, 0] * W + env.goals[b, :, 1]
-    return np.flatnonzero(env.goal_changed[b] | (flat != np.asarray(known)))
-
-
-def _flat(pos: np.ndarray, W: int) -> list[int]:
-    return (pos[:, 0] * W + pos[:, 1]).tolist()
-
-
-def _actions(cur: list[int], nxt: list[int], W: int) -> np.ndarray:
-    c = np.asarray(cur, dtype=np.int64)
-    n = np.asarray(nxt, dtype=np.int64)
-    src = np.stack([c // W, c % W], axis=-1)
-    dst = np.stack([n // W, n % W], axis=-1)
-    a = action_between(src, dst)
-    if np.any(a < 0):
-        raise RuntimeError("planner produced a move that is not to a 4-neighbour")
-    return a
 
 
 class PibtSolver:
@@ -315,8 +226,6 @@ def make_solver(spec: str, seed: int = 0):
     if name == "pibt" and not rest:
         return PibtSolver(seed)
     if name in ("lns", "lacam-lns"):
-        from . import lns  # lns builds on this module
-
         parts = rest.split(":") if rest else []
         if len(parts) not in (0, 2):
             raise InputError(f"--solver {spec}: expected {name} or {name}:W:I")
@@ -324,7 +233,8 @@ def make_solver(spec: str, seed: int = 0):
             w, it = (int(parts[0]), int(parts[1])) if parts else (lns.DEFAULT_WINDOW, lns.DEFAULT_ITERATIONS)
         except ValueError:
             raise InputError(f"--solver {spec}: W and I must be integers") from None
-        return lns.LnsSolver(w, it, seed=seed, lacam=name == "lacam-lns")
+        lacam = LacamSolver(0, 1, seed=seed) if name == "lacam-lns" else None
+        return lns.LnsSolver(w, it, seed=seed, lacam=lacam)
     if name == "lacam":
         parts = rest.split(":") if rest else []
         if len(parts) not in (0, 2):
