@@ -220,29 +220,28 @@ class PolicySolver:
         return decide(self.policy, obs, self.rng, env.B * env.N, joint).reshape(env.B, env.N)
 
 
+def _two_ints(spec: str, name: str, rest: str, default: tuple[int, int], second: str) -> tuple[int, int]:
+    """``NAME`` or ``NAME:W:<second>`` -> (W, second); InputError naming the spec when malformed."""
+    parts = rest.split(":") if rest else []
+    if len(parts) not in (0, 2):
+        raise InputError(f"--solver {spec}: expected {name} or {name}:W:{second}")
+    try:
+        return (int(parts[0]), int(parts[1])) if parts else default
+    except ValueError:
+        raise InputError(f"--solver {spec}: W and {second} must be integers") from None
+
+
 def make_solver(spec: str, seed: int = 0):
     """``pibt``, ``lacam[:W:H]``, ``lns[:W:I]`` or ``lacam-lns[:W:I]`` -> a solver; InputError on a malformed spec."""
     name, _, rest = spec.partition(":")
     if name == "pibt" and not rest:
         return PibtSolver(seed)
     if name in ("lns", "lacam-lns"):
-        parts = rest.split(":") if rest else []
-        if len(parts) not in (0, 2):
-            raise InputError(f"--solver {spec}: expected {name} or {name}:W:I")
-        try:
-            w, it = (int(parts[0]), int(parts[1])) if parts else (lns.DEFAULT_WINDOW, lns.DEFAULT_ITERATIONS)
-        except ValueError:
-            raise InputError(f"--solver {spec}: W and I must be integers") from None
+        w, it = _two_ints(spec, name, rest, (lns.DEFAULT_WINDOW, lns.DEFAULT_ITERATIONS), "I")
         lacam = LacamSolver(0, 1, seed=seed) if name == "lacam-lns" else None
         return lns.LnsSolver(w, it, seed=seed, lacam=lacam)
     if name == "lacam":
-        parts = rest.split(":") if rest else []
-        if len(parts) not in (0, 2):
-            raise InputError(f"--solver {spec}: expected lacam or lacam:W:H")
-        try:
-            w, h = (int(parts[0]), int(parts[1])) if parts else (DEFAULT_WINDOW, DEFAULT_HORIZON)
-        except ValueError:
-            raise InputError(f"--solver {spec}: W and H must be integers") from None
+        w, h = _two_ints(spec, name, rest, (DEFAULT_WINDOW, DEFAULT_HORIZON), "H")
         return LacamSolver(w, h, seed=seed)
     known = "pibt, lacam[:W:H], lns[:W:I], lacam-lns[:W:I], or --policy CKPT"
     raise InputError(f"--solver {spec}: unknown lifelong solver (known: {known})")
