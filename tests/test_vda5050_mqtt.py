@@ -407,3 +407,26 @@ def test_safety_layer_stops_a_robot_sent_into_another_and_reports_the_field(brok
         run.audit.report["contacts"]["robot_robot"] == 0
         and run.trace.info["safety"]["summary"]["protective_stop"]["count"] >= 1
     )
+
+
+def test_connect_returns_once_subscribed(broker):
+    # connect() waits for the SUBACKs, not only the CONNACK: a message published right after it returns (the first
+    # order of a test or of the master) reaches the new subscriber.  Without the wait the broker could see the
+    # PUBLISH first and drop it (once seen under load in CI: the twin never got its order).
+    pub = Endpoint(broker, f"pub_{time.monotonic_ns()}").connect()
+    try:
+        for k in range(10):
+            got = threading.Event()
+            sub = Endpoint(broker, f"sub_{k}_{time.monotonic_ns()}", lambda t, p, _t, got=got: got.set())
+            sub.subscribe(f"uagv/v2/test/sub{k}/order")
+            sub.connect()
+            pub.publish(f"uagv/v2/test/sub{k}/order", b"{}")
+            assert got.wait(10), f"message {k} lost: published before the subscription was active"
+            later = threading.Event()
+            sub._handler = lambda t, p, _t, later=later: later.set()
+            sub.subscribe(f"uagv/v2/test/sub{k}/state")  # a subscription after connect: acknowledged on return
+            pub.publish(f"uagv/v2/test/sub{k}/state", b"{}")
+            assert later.wait(10)
+            sub.close()
+    finally:
+        pub.close()

@@ -46,7 +46,10 @@ class Endpoint:
         self.client_id = client_id
         self._handler = on_message
         self._topics: list[str] = []
-        self._connected = threading.Event()
+        self._connected = threading.Event()  # CONNACK received and every subscription of the connect SUBACKed
+        self._pending: set[int] = set()  # SUBSCRIBE message ids of the connect still waiting for their SUBACK
+        self._acks: dict[int, threading.Event] = {}  # later subscriptions: message id -> set on its SUBACK
+        self._lock = threading.Lock()
         self.client = mqtt.Client(
             mqtt.CallbackAPIVersion.VERSION2, client_id=client_id, protocol=mqtt.MQTTv311, clean_session=True
         )
@@ -56,13 +59,31 @@ class Endpoint:
             self.client.will_set(will[0], will[1], qos=1, retain=True)
         self.client.on_connect = self._on_connect
         self.client.on_message = self._on_message
+        self.client.on_subscribe = self._on_subscribe
         self.client.on_socket_open = _no_delay
         self.keepalive = keepalive
 
     def _on_connect(self, client, userdata, flags, reason_code, properties) -> None:
-        if not reason_code.is_failure:
-            for t in self._topics:
-                client.subscribe(t, qos=0)
+        # connected means subscribed: a message published right after connect() returns (a test's or the master's
+        # first order) must find the subscription in the broker, so the SUBACKs are awaited (on_subscribe), not
+        # only the CONNACK.  Callbacks run on the network thread, so no SUBACK is handled before this returns.
+        if reason_code.is_failure:
+            return
+        with self._lock:
+            self._pending = {client.subscribe(t, qos=0)[1] for t in self._topics}
+            done = not self._pending
+        if done:
+            self._connected.set()
+
+    def _on_subscribe(self, client, userdata, mid, reason_codes, properties) -> None:
+        with self._lock:
+            ev = self._acks.pop(mid, None)
+            was = mid in self._pending
+            self._pending.discard(mid)
+            done = was and not self._pending
+        if ev is not None:
+            ev.set()
+        if done:
             self._connected.set()
 
     def _on_message(self, client, userdata, msg) -> None:
@@ -82,13 +103,18 @@ class Endpoint:
         self.client.loop_start()
         if not self._connected.wait(max(0.1, deadline - time.monotonic())):
             self.client.loop_stop()
-            raise InputError(f"--broker {self.address}: no CONNACK within {timeout:g} s")
+            raise InputError(f"--broker {self.address}: no CONNACK and SUBACK within {timeout:g} s")
         return self
 
-    def subscribe(self, topic: str) -> None:
+    def subscribe(self, topic: str, timeout: float = CONNECT_TIMEOUT) -> None:
+        """Subscribe now (when connected: returns once the broker has acknowledged it) and after every reconnect."""
         self._topics.append(topic)
         if self._connected.is_set():
-            self.client.subscribe(topic, qos=0)
+            with self._lock:  # the SUBACK handler takes the lock: it cannot run before the event is registered
+                _, mid = self.client.subscribe(topic, qos=0)
+                ev = self._acks[mid] = threading.Event()
+            if not ev.wait(timeout):
+                raise InputError(f"--broker {self.address}: no SUBACK for {topic} within {timeout:g} s")
 
     def publish(self, topic: str, payload: bytes, qos: int = 0, retain: bool = False):
         return self.client.publish(topic, payload, qos=qos, retain=retain)
