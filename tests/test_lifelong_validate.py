@@ -67,6 +67,8 @@ def test_one_shot_validate_rejects_lifelong_options_and_unknown_solvers(tmp_path
     assert "--sleep is for a lifelong PROBLEM" in capsys.readouterr().err
     assert main(["validate", "random:8:2:0.1:0", "--solver", "lacam:2:1", "--runs", "1", "--out", str(tmp_path)]) == 2
     assert "unknown planner" in capsys.readouterr().err
+    assert main(["validate", "random:8:2:0.1:0", "--solver", "lns", "--runs", "1", "--out", str(tmp_path)]) == 2
+    assert "unknown planner" in capsys.readouterr().err
 
 
 def test_lifelong_problem_detection(tmp_path):
@@ -77,3 +79,13 @@ def test_lifelong_problem_detection(tmp_path):
     other.write_text('{"obstacles": []}')
     assert not is_lifelong_problem(str(other))
     assert spread([1.0, 2.0, 3.0])["mean"] == 2.0 and spread([None]) == {}
+
+
+def test_validate_a_lifelong_problem_with_windowed_lns(tmp_path):
+    out = tmp_path / "v"
+    rc = main(["validate", "pogema-lifelong:8:3:0:0.0", "--solver", "lns:4:10", "--steps", "8", "--runs", "1",
+               "--no-video", "--no-progress", "--out", str(out)])  # fmt: skip
+    assert rc == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["kind"] == "lifelong" and rep["config"]["solver"] == "lns:4:10"
+    assert rep["summary"]["verdicts"] == {"CLEAN": 1}
