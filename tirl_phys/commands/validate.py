@@ -43,18 +43,17 @@ HELP = "Monte-Carlo validation on an uncertain fleet: N runs over fleet seeds pe
 SOLVERS = solver_choices(executors=True)
 
 
-LIFELONG_SOLVERS = ("lacam", "lns", "lacam-lns")  # lifelong solvers that take options (``NAME:W:H`` / ``NAME:W:I``)
-
-
 class SolverChoices(tuple):
     """The planners (listed and shown as the choices) that also admit the lifelong solvers ``lacam:W:H``, ``lns[:W:I]``
     and ``lacam-lns[:W:I]`` for a lifelong PROBLEM (checked by the lifelong solver parser; a one-shot scenario
     refuses them in :func:`build`)."""
 
     def __contains__(self, value) -> bool:
-        if tuple.__contains__(self, value):
-            return True
-        return isinstance(value, str) and value.split(":")[0] in LIFELONG_SOLVERS
+        if tuple.__contains__(self, value) or not isinstance(value, str):
+            return tuple.__contains__(self, value)
+        from ..lifelong.solvers import SOLVERS as LIFELONG_SOLVERS  # lazy: the lifelong stack only when asked
+
+        return value.split(":")[0] in LIFELONG_SOLVERS
 
 
 MAX_RUNS = 100_000  # --runs per case and executor (1e5 runs of ~1 s each is already a day on 2 cores)

@@ -195,11 +195,7 @@ class GridInstance:
         self._memo: list[dict[int, tuple[tuple[int, ...], ...]]] = [{} for _ in range(self.num_agents)]
 
     def orders(self, i: int, v: int) -> tuple[tuple[int, ...], ...]:
-        m = self._memo[i]
-        out = m.get(v)
-        if out is None:
-            out = m[v] = candidate_orders(self.dist[i], self.nbrs[v], v, self.VARIANTS)
-        return out
+        return cached_orders(self._memo[i], self.dist[i], self.nbrs, v, self.VARIANTS)
 
     def h(self, config: Sequence[int]) -> int:
         """Sum of the agents' distances to their goals."""
@@ -224,6 +220,14 @@ def candidate_orders(dist: Sequence[int], nbrs: Sequence[int], v: int, variants:
         b = farther[k % len(farther) :] + farther[: k % len(farther)] if farther else []
         out.append(tuple(a + [v] + b))
     return tuple(out)
+
+
+def cached_orders(memo: dict, dist: Sequence[int], nbrs: Sequence[Sequence[int]], v: int, variants: int):
+    """:func:`candidate_orders` at ``v`` through ``memo`` (one agent's cell -> orders; cleared on a new goal)."""
+    out = memo.get(v)
+    if out is None:
+        out = memo[v] = candidate_orders(dist, nbrs[v], v, variants)
+    return out
 
 
 def neighbour_table(free: np.ndarray) -> list[tuple[int, ...]]:

@@ -19,7 +19,8 @@ every robot at its bound ends the search.
 
 The search runs a fixed number of LNS iterations per step, not a time limit, so a run is the same on any machine
 (the reason LaCAM's figures move with the box's load).  Robots held by a delay wait through the window and are
-left out of the neighbourhoods.
+left out of the neighbourhoods.  Like every planner here, its steps are judged by the env's step rules (a bounce
+would be counted; the tests require none).
 """
 
 from __future__ import annotations
@@ -125,10 +126,10 @@ class WindowSearch:
 
     def _neighbourhood(self, it: int, rnd: random.Random, size: int) -> list[int]:
         costs, bound, free, cur, W = self.costs, self.bound, self.free, self.cur, self.width
-        drawn = rnd.sample(free, min(len(free), _SAMPLE))
-        a = max(drawn, key=lambda i: costs[i] - bound[i])  # the most delayed of a few
+        drawn = rnd.sample(free, min(len(free), _SAMPLE))  # drawn every iteration: one random stream for both kinds
         if it % 2:
             return rnd.sample(free, min(len(free), size))
+        a = max(drawn, key=lambda i: costs[i] - bound[i])  # the most delayed of a few
         ra, ca = divmod(cur[a], W)
         return sorted(free, key=lambda j: abs(cur[j] // W - ra) + abs(cur[j] % W - ca))[:size]
 
@@ -168,14 +169,6 @@ class WindowSearch:
                 self._reserve(i, p)
 
 
-def _valid_step(cur: list[int], nxt: list[int]) -> bool:
-    """No vertex conflict and no swap between cur and nxt (what the step rules would bounce)."""
-    if len(set(nxt)) != len(nxt):
-        return False
-    at = {c: i for i, c in enumerate(cur)}
-    return all(at.get(v, i) == i or nxt[at[v]] != c for i, (c, v) in enumerate(zip(cur, nxt)))
-
-
 class LnsSolver:
     """Windowed LNS (see the module docstring): window W, I LNS iterations per step, neighbourhoods of K robots."""
 
@@ -208,14 +201,13 @@ class LnsSolver:
         self.plan_cpu = 0.0
         self.lacam_starts = 0  # windows started from LaCAM's plan
         if self.lacam:
-            self._lacam = self.lacam
-            self._lacam.reset(env)
-            self._lacam.cores = self.cores  # its targets and priorities are ours
+            self.lacam.reset(env)
+            self.lacam.cores = self.cores  # its targets and priorities are ours
 
     @property
     def timeouts(self) -> int:
         """LaCAM replans past their time limit (with ``lacam``)."""
-        return self._lacam.timeouts if self.lacam else 0
+        return self.lacam.timeouts if self.lacam else 0
 
     def _rollout(self, core, cur: list[int], held: list[bool]) -> list[list[int]]:
         """W PIBT steps from cur with the running priorities (restored afterwards); held robots wait throughout."""
@@ -229,14 +221,14 @@ class LnsSolver:
         core.prio[:] = saved
         return paths
 
-    def _window(self, b: int, core, cur: list[int], held: list[bool]) -> list[list[int]]:
+    def _window(self, env: BatchLifelongEnv, b: int, core, cur: list[int], held: list[bool]) -> list[list[int]]:
         """The window's initial plan, the cheapest of: LaCAM's (with ``lacam``), the shifted last plan, a PIBT
         roll-out.  While a robot is held only the roll-out (the others may move it later in the window)."""
         starts: list[tuple[str, list[list[int]]]] = []
         if self.lacam and not any(held):
-            first = self._lacam._plan(b, self._env)
+            first = self.lacam._plan(b, env)
             if first is not None:
-                full = first + self._lacam.rests[b]  # flat configurations after the current one
+                full = first + self.lacam.rests[b]  # flat configurations after the current one
                 starts.append(("lacam", [[c] + [full[min(t, len(full) - 1)][i] for t in range(self.window)]
                                          for i, c in enumerate(cur)]))  # fmt: skip
         prev = self.plans[b]
@@ -252,7 +244,6 @@ class LnsSolver:
     def act(self, env: BatchLifelongEnv) -> np.ndarray:
         W = env.shape[1]
         out = np.zeros((env.B, env.N), dtype=np.int64)
-        self._env = env
         for b, core in enumerate(self.cores):
             ch = _changed(env, b, core.goal)
             core.set_goals(ch, env.goals[b, ch])
@@ -260,20 +251,15 @@ class LnsSolver:
             core.age(cur)
             held = env.held[b].tolist()
             c0 = time.process_time()
-            paths = self._window(b, core, cur, held)
+            paths = self._window(env, b, core, cur, held)  # held robots wait through it (see _window)
             fixed = {i for i, h in enumerate(held) if h}
-            for i in fixed:
-                paths[i] = [cur[i]] * (self.window + 1)
             search = WindowSearch(paths, cur, core.goal, core.dist, core.nbrs, W, fixed)
             search.run(self.iterations, self.rnd, self.neighbourhood)
             self.plan_cpu += time.process_time() - c0
             self.replans += 1
             self.improved += search.improved
-            nxt = [p[1] for p in paths]
-            if not _valid_step(cur, nxt):
-                raise RuntimeError("windowed LNS produced a conflicting step")
             self.plans[b] = paths
-            out[b] = _actions(cur, nxt, W)
+            out[b] = _actions(cur, [p[1] for p in paths], W)  # the env judges it by the step rules (bounces)
         return out
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..distance import distance_tables
-from ..experts.pibt import NONE, _recursion_room, assign, candidate_orders, neighbour_table
+from ..experts.pibt import NONE, _recursion_room, assign, cached_orders, neighbour_table
 from ..rules import action_between
 from .env import BatchLifelongEnv
 
@@ -45,11 +45,7 @@ class PibtCore:
             self.prio[i] = self.base[i]
 
     def _orders(self, i: int, v: int):
-        m = self._memo[i]
-        out = m.get(v)
-        if out is None:
-            out = m[v] = candidate_orders(self.dist[i], self.nbrs[v], v, self.VARIANTS)
-        return out
+        return cached_orders(self._memo[i], self.dist[i], self.nbrs, v, self.VARIANTS)
 
     def age(self, cur: list[int]) -> None:
         """PIBT's priority update for one step: +1 while travelling, back to the tie-break on the goal."""
